@@ -1,0 +1,1 @@
+"""PS2.0 data: DMPR label files, dataset layouts, grid targets and the synthetic generator."""

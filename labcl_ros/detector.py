@@ -1,0 +1,173 @@
+"""The one `Detector` that the node, bag replay, evaluation and benchmarks share.
+
+BGR image in, junctions and slots out: resize to the network input, forward pass, vectorised
+decoding, DMPR-PS slot rules. Results stay in normalised coordinates with helpers for pixels and
+the vehicle frame, so every adapter converts the same way.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from labcl_ros.config import DetectorConfig
+from labcl_ros.decoding import decode_junctions
+from labcl_ros.geometry import direction_to_pixels, pixel_yaw_to_vehicle, pixels_to_vehicle, to_pixels
+from labcl_ros.model.checkpoint import load_checkpoint
+from labcl_ros.model.network import InferenceNet
+from labcl_ros.slots import infer_slots
+from labcl_ros.structures import Junctions, Slots
+
+LOG = logging.getLogger(__name__)
+DEFAULT_MODEL_NAME = "labcl_light_synth.pt"
+
+
+def default_model_path() -> Path:
+    """The model shipped as package data (found after pip install and after colcon build)."""
+    return Path(str(resources.files("labcl_ros") / "models" / DEFAULT_MODEL_NAME))
+
+
+class DeviceError(RuntimeError):
+    """The requested device is not available and falling back was not allowed."""
+
+
+def resolve_device(requested: str, require: bool = False) -> torch.device:
+    """'auto' takes CUDA when present; 'cuda' without CUDA falls back to the CPU with a warning,
+    or raises DeviceError when `require` is set."""
+    if requested not in ("auto", "cpu", "cuda") and not requested.startswith("cuda:"):
+        raise ValueError(f"device must be 'auto', 'cpu' or 'cuda[:N]', got '{requested}'")
+    if requested == "cpu":
+        return torch.device("cpu")
+    if torch.cuda.is_available():
+        return torch.device("cuda" if requested == "auto" else requested)
+    if requested == "auto":
+        return torch.device("cpu")
+    if require:
+        raise DeviceError(f"device '{requested}' was required but CUDA is not available")
+    LOG.warning("device '%s' requested but CUDA is not available; running on the CPU", requested)
+    return torch.device("cpu")
+
+
+@dataclass
+class Detection:
+    junctions: Junctions  # normalised coordinates of the input image
+    slots: Slots
+    image_size: tuple[int, int]  # (width, height) of the input image
+    timings: dict[str, float] = field(default_factory=dict)  # seconds per stage
+
+    def junction_pixels(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """u, v and direction (atan2(dv, du)) in pixels of the input image."""
+        u, v = to_pixels(self.junctions.x, self.junctions.y, self.image_size)
+        return u, v, direction_to_pixels(self.junctions.direction, self.image_size)
+
+    def slot_polygons_pixels(self) -> np.ndarray:
+        """(M, 4, 2) slot corners in pixels: entrance a, b, then the far ends of b and a."""
+        width, height = self.image_size
+        return self.slots.polygon * np.array([width, height], dtype=np.float64)
+
+
+def vehicle_junctions(detection: Detection, config: DetectorConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x, y (metres) and yaw (rad) of each junction in the vehicle frame."""
+    u, v, angle = detection.junction_pixels()
+    x, y = pixels_to_vehicle(u, v, config.geometry, detection.image_size)
+    return x, y, pixel_yaw_to_vehicle(angle)
+
+
+def vehicle_polygons(detection: Detection, config: DetectorConfig) -> np.ndarray:
+    """(M, 4, 2) slot corners in metres of the vehicle frame."""
+    corners = detection.slot_polygons_pixels()
+    x, y = pixels_to_vehicle(corners[..., 0], corners[..., 1], config.geometry, detection.image_size)
+    return np.stack([x, y], axis=-1)
+
+
+class Detector:
+    """Loads a checkpoint once and detects on BGR uint8 images of any size."""
+
+    def __init__(self, model_path: str | Path | None = None, config: DetectorConfig | None = None,
+                 device: str = "auto", require_device: bool = False) -> None:
+        self.model_path = Path(model_path) if model_path else default_model_path()
+        checkpoint = load_checkpoint(self.model_path)
+        self.metadata = checkpoint.metadata
+        self.model_config = checkpoint.model.config
+        self.device = resolve_device(device, require_device)
+        self.network = InferenceNet(checkpoint.model).eval().to(self.device)
+        self._config = config or DetectorConfig()
+        self._config.validate()
+
+    @property
+    def config(self) -> DetectorConfig:
+        return self._config
+
+    @config.setter
+    def config(self, config: DetectorConfig) -> None:
+        """Validated first; a single reference swap, so a running detect sees old or new, never half."""
+        config.validate()
+        self._config = replace(config)
+
+    @property
+    def input_size(self) -> int:
+        return self.model_config.input_size
+
+    @property
+    def model_name(self) -> str:
+        return self.model_path.name
+
+    def preprocess(self, images: Sequence[np.ndarray]) -> torch.Tensor:
+        """BGR uint8 images to an RGB uint8 NCHW batch at the network's input size."""
+        size = self.input_size
+        batch = np.empty((len(images), size, size, 3), dtype=np.uint8)
+        for k, image in enumerate(images):
+            _check_image(image)
+            if image.ndim == 2:
+                image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+            resized = cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA)
+            batch[k] = resized[..., ::-1]
+        return torch.from_numpy(batch).permute(0, 3, 1, 2)
+
+    @torch.inference_mode()
+    def forward(self, batch: torch.Tensor) -> np.ndarray:
+        return self.network(batch.to(self.device)).float().cpu().numpy()
+
+    def detect(self, image: np.ndarray) -> Detection:
+        return self.detect_batch([image])[0]
+
+    def detect_batch(self, images: Sequence[np.ndarray]) -> list[Detection]:
+        if len(images) == 0:
+            return []
+        config = self._config  # one config for the whole batch, even if it is swapped meanwhile
+        t0 = time.perf_counter()
+        batch = self.preprocess(images)
+        t1 = time.perf_counter()
+        predictions = self.forward(batch)
+        t2 = time.perf_counter()
+        share = 1.0 / len(images)
+        detections = []
+        for image, prediction in zip(images, predictions):
+            height, width = image.shape[:2]
+            t3 = time.perf_counter()
+            junctions = decode_junctions(prediction, config.decode)
+            t4 = time.perf_counter()
+            metres_per_unit = config.geometry.metres_per_pixel * (width + height) / 2.0
+            slots = infer_slots(junctions, config.slots, metres_per_unit)
+            t5 = time.perf_counter()
+            timings = {"preprocess": (t1 - t0) * share, "forward": (t2 - t1) * share,
+                       "decode": t4 - t3, "slots": t5 - t4}
+            detections.append(Detection(junctions, slots, (width, height), timings))
+        return detections
+
+
+def _check_image(image: np.ndarray) -> None:
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
+        raise ValueError("image must be a uint8 numpy array")
+    if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
+        raise ValueError(f"image must be H x W (mono) or H x W x 3 (BGR), got shape {image.shape}")
+    if image.shape[0] == 0 or image.shape[1] == 0:
+        raise ValueError(f"image has zero size {image.shape}")
