@@ -1,0 +1,141 @@
+"""PS2.0 dataset layouts and grid targets.
+
+Layouts: `training/*.jpg|json`, `testing/all/*.jpg|json` with category sub-folders of
+`testing/` (a stem found in `testing/<category>/` belongs to that category), or any flat folder
+of images with labels beside them. A bad or missing file is reported by name and skipped.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from labcl_ros.data.labels import GroundTruth, LabelError, read_label
+from labcl_ros.structures import Junctions
+
+LOG = logging.getLogger(__name__)
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
+SPLIT_DIRS = {"training": ("training",), "testing": ("testing", "all")}
+
+
+class ImageError(ValueError):
+    """An image file that cannot be decoded; the message names the file."""
+
+
+@dataclass(frozen=True)
+class Sample:
+    image_path: Path
+    label_path: Path
+    category: str | None = None
+
+
+@dataclass
+class SampleIndex:
+    samples: list[Sample]
+    skipped: list[str] = field(default_factory=list)  # "path: reason" for every file left out
+
+
+def split_dir(root: str | Path, split: str) -> Path:
+    """The folder holding a split, or `root` itself when it is a flat folder of images."""
+    root = Path(root)
+    if split not in SPLIT_DIRS:
+        raise ValueError(f"split must be one of {sorted(SPLIT_DIRS)}, got '{split}'")
+    folder = root.joinpath(*SPLIT_DIRS[split])
+    return folder if folder.is_dir() else root
+
+
+def find_samples(root: str | Path, split: str = "testing") -> SampleIndex:
+    """Every image with a label beside it; images without labels are listed as skipped."""
+    folder = split_dir(root, split)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: dataset folder not found")
+    categories = _categories(Path(root)) if split == "testing" else {}
+    index = SampleIndex([])
+    for image_path in sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES):
+        label_path = image_path.with_suffix(".json")
+        if not label_path.is_file():
+            index.skipped.append(f"{image_path}: no label file {label_path.name}")
+            continue
+        index.samples.append(Sample(image_path, label_path, categories.get(image_path.stem)))
+    for line in index.skipped:
+        LOG.warning("skipped %s", line)
+    return index
+
+
+def _categories(root: Path) -> dict[str, str]:
+    testing = root / "testing"
+    if not testing.is_dir():
+        return {}
+    mapping = {}
+    for sub in sorted(p for p in testing.iterdir() if p.is_dir() and p.name != "all"):
+        for image in sub.iterdir():
+            if image.suffix.lower() in IMAGE_SUFFIXES:
+                mapping[image.stem] = sub.name
+    return mapping
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None or image.size == 0:
+        raise ImageError(f"{path}: unreadable or not an image")
+    return image
+
+
+def load_sample(sample: Sample) -> tuple[np.ndarray, GroundTruth]:
+    """Image (BGR) and its ground truth in normalised coordinates; raises ImageError/LabelError."""
+    image = read_image(sample.image_path)
+    height, width = image.shape[:2]
+    return image, read_label(sample.label_path, (width, height))
+
+
+def load_samples(samples: list[Sample]) -> tuple[list[tuple[Sample, np.ndarray, GroundTruth]], list[str]]:
+    """Load many samples, keeping the good ones and reporting the bad ones by name."""
+    loaded, skipped = [], []
+    for sample in samples:
+        try:
+            image, truth = load_sample(sample)
+        except (ImageError, LabelError) as exc:
+            LOG.warning("skipped %s", exc)
+            skipped.append(str(exc))
+            continue
+        loaded.append((sample, image, truth))
+    return loaded, skipped
+
+
+@dataclass
+class GridTargets:
+    """Per-cell training targets on a G x G grid (DMPR-PS: one junction per cell)."""
+
+    junction: np.ndarray  # (G, G) float32, 1 where a junction falls in the cell
+    shape: np.ndarray  # (G, G) int64, 0 = T, 1 = L (valid where junction == 1)
+    offset: np.ndarray  # (2, G, G) float32, x and y inside the cell in [0, 1)
+    direction: np.ndarray  # (2, G, G) float32, cos and sin
+
+
+def make_grid_targets(junctions: Junctions, grid_size: int) -> GridTargets:
+    """Junctions outside [0, 1) are dropped; of two junctions in one cell the first is kept."""
+    g = grid_size
+    inside = (junctions.x >= 0) & (junctions.x < 1) & (junctions.y >= 0) & (junctions.y < 1)
+    kept = junctions.select(np.nonzero(inside)[0])
+    col = np.floor(kept.x * g).astype(np.int64)
+    row = np.floor(kept.y * g).astype(np.int64)
+    # Reverse order so that, with repeated cells, numpy's last write is the first junction.
+    order = np.arange(len(kept))[::-1]
+    row, col = row[order], col[order]
+    targets = GridTargets(
+        junction=np.zeros((g, g), np.float32),
+        shape=np.zeros((g, g), np.int64),
+        offset=np.zeros((2, g, g), np.float32),
+        direction=np.zeros((2, g, g), np.float32),
+    )
+    targets.junction[row, col] = 1.0
+    targets.shape[row, col] = kept.shape[order]
+    targets.offset[0, row, col] = kept.x[order] * g - col
+    targets.offset[1, row, col] = kept.y[order] * g - row
+    targets.direction[0, row, col] = np.cos(kept.direction[order])
+    targets.direction[1, row, col] = np.sin(kept.direction[order])
+    return targets
