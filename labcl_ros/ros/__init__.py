@@ -1,0 +1,1 @@
+"""The ROS 2 adapter: message conversion (`messages`), parameters and the `LabclNode`."""

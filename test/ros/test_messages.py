@@ -1,0 +1,103 @@
+"""labcl_ros.ros.messages: PointCloud2, MarkerArray and Image built from a known detection."""
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import Image, PointCloud2, PointField
+from std_msgs.msg import Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+from labcl_ros.config import DetectorConfig, GeometryConfig
+from labcl_ros.detector import Detection
+from labcl_ros.imaging import decode_raw
+from labcl_ros.ros.messages import cloud_points, debug_image, junction_cloud, raw_image, slot_markers
+from labcl_ros.structures import SHAPE_L, SHAPE_T, SLOT_PERPENDICULAR, Junctions, Slots
+from labcl_ros.visualization import SLOT_COLOURS_BGR, draw_detection
+
+HEADER = Header(stamp=Time(sec=12, nanosec=345), frame_id="base_link")
+
+
+def _detection() -> Detection:
+    # 600 x 600 at 10 m / 600 px: the junctions sit 1.5 m left and right of the origin, pointing
+    # down the image (backwards), the slot extends 3 m behind them.
+    junctions = Junctions(x=[0.35, 0.65], y=[0.5, 0.5], direction=[np.pi / 2, np.pi / 2],
+                          shape=[SHAPE_T, SHAPE_L], score=[0.9, 0.75])
+    polygon = [[[0.35, 0.5], [0.65, 0.5], [0.65, 0.8], [0.35, 0.8]]]
+    slots = Slots(a=[0], b=[1], score=[0.8], kind=[SLOT_PERPENDICULAR], polygon=polygon)
+    return Detection(junctions, slots, (600, 600))
+
+
+def test_junction_cloud_fields_and_values() -> None:
+    cloud = junction_cloud(_detection(), DetectorConfig(), HEADER)
+    assert cloud.header == HEADER and cloud.height == 1 and cloud.width == 2
+    assert [(f.name, f.datatype) for f in cloud.fields] == [
+        ("x", PointField.FLOAT32), ("y", PointField.FLOAT32), ("z", PointField.FLOAT32),
+        ("yaw", PointField.FLOAT32), ("score", PointField.FLOAT32), ("shape", PointField.UINT8),
+        ("u", PointField.FLOAT32), ("v", PointField.FLOAT32)]
+    assert cloud.row_step == cloud.point_step * 2 == len(cloud.data)
+    points = cloud_points(deserialize_message(serialize_message(cloud), PointCloud2))
+    np.testing.assert_allclose(points["x"], [0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(points["y"], [1.5, -1.5], atol=1e-6)
+    np.testing.assert_allclose(points["z"], [0.0, 0.0])
+    np.testing.assert_allclose(np.abs(points["yaw"]), [np.pi, np.pi], atol=1e-6)  # backwards
+    np.testing.assert_allclose(points["score"], [0.9, 0.75], rtol=1e-6)
+    assert points["shape"].tolist() == [0, 1]
+    np.testing.assert_allclose(points["u"], [210, 390], rtol=1e-6)
+    np.testing.assert_allclose(points["v"], [300, 300], rtol=1e-6)
+
+
+def test_geometry_parameters_move_the_points() -> None:
+    config = DetectorConfig(geometry=GeometryConfig(metres_per_pixel=0.02, origin_u=210.0, origin_v=600.0))
+    points = cloud_points(junction_cloud(_detection(), config, HEADER))
+    np.testing.assert_allclose(points["x"], [6.0, 6.0], rtol=1e-6)
+    np.testing.assert_allclose(points["y"], [0.0, -3.6], atol=1e-6)
+
+
+def test_empty_cloud() -> None:
+    empty = Detection(Junctions.empty(), Slots.empty(), (600, 600))
+    cloud = junction_cloud(empty, DetectorConfig(), HEADER)
+    assert cloud.width == 0 and len(cloud.data) == 0 and len(cloud.fields) == 8
+    assert len(cloud_points(cloud)) == 0
+    markers = slot_markers(empty, DetectorConfig(), HEADER)
+    assert [m.action for m in markers.markers] == [Marker.DELETEALL]
+
+
+def test_slot_markers() -> None:
+    markers = deserialize_message(serialize_message(slot_markers(_detection(), DetectorConfig(), HEADER)),
+                                  MarkerArray).markers
+    assert markers[0].action == Marker.DELETEALL
+    slots = [m for m in markers if m.ns == "slots"]
+    arrows = [m for m in markers if m.ns == "junctions"]
+    assert len(markers) == 4 and len(slots) == 1 and len(arrows) == 2
+    (slot,) = slots
+    assert slot.type == Marker.LINE_STRIP and slot.header == HEADER and slot.scale.x > 0
+    corners = [(p.x, p.y) for p in slot.points]
+    assert corners[0] == corners[-1] and len(corners) == 5
+    np.testing.assert_allclose(corners[:4], [(0, 1.5), (0, -1.5), (-3, -1.5), (-3, 1.5)], atol=1e-6)
+    blue, green, red = SLOT_COLOURS_BGR[SLOT_PERPENDICULAR]
+    assert pytest.approx((slot.color.r, slot.color.g, slot.color.b, slot.color.a)) == (
+        red / 255, green / 255, blue / 255, 1.0)
+    assert {m.id for m in arrows} == {0, 1} and all(m.type == Marker.ARROW for m in arrows)
+    start, end = arrows[0].points
+    assert (start.x, start.y) == pytest.approx((0.0, 1.5), abs=1e-6)
+    assert end.x < start.x and end.y == pytest.approx(1.5, abs=1e-6)  # the arrow points backwards
+    assert arrows[0].color != arrows[1].color  # T and L differ
+
+
+def test_debug_image_is_the_drawing_as_bgr8() -> None:
+    image = np.random.default_rng(1).integers(0, 256, (600, 600, 3), dtype=np.uint8)
+    message = deserialize_message(serialize_message(debug_image(image, _detection(), HEADER)), Image)
+    assert message.encoding == "bgr8" and message.header == HEADER and message.step == 1800
+    decoded = decode_raw(message.encoding, message.height, message.width, message.step, message.data, False)
+    np.testing.assert_array_equal(decoded, draw_detection(image, _detection()))
+
+
+@pytest.mark.parametrize("encoding", ["mono8", "rgb8", "bgra8"])
+def test_raw_image_with_padding(encoding: str) -> None:
+    image = np.random.default_rng(2).integers(0, 256, (4, 6, 3), dtype=np.uint8)
+    message = raw_image(image, HEADER, encoding, padding=5)
+    assert message.width == 6 and message.height == 4 and len(message.data) == message.step * 4
+    decoded = decode_raw(message.encoding, 4, 6, message.step, message.data, False)
+    if encoding != "mono8":
+        np.testing.assert_array_equal(decoded, image)
