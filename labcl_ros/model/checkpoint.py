@@ -75,6 +75,11 @@ def save_checkpoint(path: str | Path, model: LaBCLNet, metadata: dict[str, Any] 
     return path
 
 
+def _first_line(exc: BaseException) -> str:
+    """The first line of an exception's message; an empty file raises EOFError with none."""
+    return (str(exc).splitlines() or [type(exc).__name__])[0]
+
+
 def _read(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint file not found")
@@ -82,10 +87,10 @@ def _read(path: Path) -> dict[str, Any]:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         raise CheckpointError(
-            f"{path}: refused, it holds pickled objects that are not plain weights ({str(exc).splitlines()[0]})"
+            f"{path}: refused, it holds pickled objects that are not plain weights ({_first_line(exc)})"
         ) from exc
     except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as exc:
-        raise CheckpointError(f"{path}: truncated or not a checkpoint ({str(exc).splitlines()[0]})") from exc
+        raise CheckpointError(f"{path}: truncated or not a checkpoint ({_first_line(exc)})") from exc
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a labcl_ros checkpoint (expected format {FORMAT})")
     return payload
@@ -96,19 +101,24 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     payload = _read(path)
     try:
         config = from_dict(ModelConfig, payload.get("model_config"), str(path), "model_config.")
-        model = LaBCLNet(config)
+        # Shapes only, no memory: a crafted config cannot make the loader allocate more than
+        # the weights the file really holds.
+        with torch.device("meta"):
+            expected = LaBCLNet(config).state_dict()
     except (ConfigError, ValueError) as exc:
         raise CheckpointError(f"{path}: bad model config ({exc})") from exc
     state = payload.get("state_dict")
     metadata = payload.get("metadata") or {}
-    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+    if not isinstance(state, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
+                                              for k, v in state.items()):
         raise CheckpointError(f"{path}: the state dict is missing or malformed")
+    if not isinstance(metadata, dict):
+        raise CheckpointError(f"{path}: the metadata is not a mapping")
     recorded = metadata.get("sha256")
     if recorded is None:
         raise CheckpointError(f"{path}: no SHA-256 in the metadata; refusing unverified weights")
     if weights_sha256(state) != recorded:
         raise CheckpointError(f"{path}: SHA-256 of the weights does not match the metadata (corrupted or edited)")
-    expected = model.state_dict()
     required = {k for k in expected if not k.startswith(TRAINING_ONLY_PREFIXES)}
     missing = sorted(required - state.keys())
     unexpected = sorted(state.keys() - expected.keys())
@@ -118,6 +128,7 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
             f"{path}: weights do not match the model config (missing {missing[:3]}, "
             f"unexpected {unexpected[:3]}, wrong shape {wrong[:3]})"
         )
+    model = LaBCLNet(config)
     model.load_state_dict({k: v.to(expected[k].dtype) for k, v in state.items()}, strict=False)
     has_training_parts = all(k in state for k in expected if k.startswith(TRAINING_ONLY_PREFIXES))
     return Checkpoint(model.to(map_location), metadata, payload.get("training_state"), has_training_parts)

@@ -37,6 +37,10 @@ class ModelConfig:
         return self.input_size // self.output_stride
 
     def validate(self) -> None:
+        for name in ("input_size", "output_stride", "feature_channels", "projector_hidden", "projector_out",
+                     "prototype_hidden"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.input_size % self.output_stride:
             raise ValueError(f"input_size {self.input_size} is not a multiple of output_stride {self.output_stride}")
 
