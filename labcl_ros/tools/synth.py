@@ -1,0 +1,86 @@
+"""`labcl_synth`: synthetic PS2.0-like around-view parking scenes in PS2.0's own layout.
+
+  labcl_synth --out DIR --count N --seed S [--test-fraction F] [--workers K]   write a dataset
+  labcl_synth --stats DIR [--split training|testing]                          label statistics vs PS2.0
+
+The dataset holds `training/*.jpg|json` and `testing/all/*.jpg|json` (600 x 600 JPEG, raw DMPR
+label JSON), so every loader of the project reads it like PS2.0. Image i depends only on
+(seed, i): the same seed gives the same files, whatever the count or the number of workers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from labcl_ros.data.labels import LabelError
+
+PROG = "labcl_synth"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="\n\n".join(__doc__.split("\n\n")[1:]))
+    mode = parser.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--out", type=Path, help="dataset folder to write (created if missing)")
+    mode.add_argument("--stats", type=Path, metavar="DIR", help="print label statistics of DIR beside PS2.0's")
+    parser.add_argument("--count", type=int, help="number of images to write (with --out)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--test-fraction", type=float, default=0.0,
+                        help="share of images written to testing/all instead of training (default 0)")
+    parser.add_argument("--workers", type=int, default=1, help="rendering processes (default 1)")
+    parser.add_argument("--split", choices=("training", "testing"), default="training",
+                        help="split to summarise with --stats (default training)")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.stats is not None:
+        return _stats(args.stats, args.split)
+    if args.count is None or args.count < 1:
+        print(f"{PROG}: error: --out needs --count N with N >= 1", file=sys.stderr)
+        return 2
+    if not 0.0 <= args.test_fraction <= 1.0:
+        print(f"{PROG}: error: --test-fraction must be between 0 and 1, got {args.test_fraction}", file=sys.stderr)
+        return 2
+    if args.workers < 1:
+        print(f"{PROG}: error: --workers must be >= 1, got {args.workers}", file=sys.stderr)
+        return 2
+    if args.out.exists() and not args.out.is_dir():
+        print(f"{PROG}: error: {args.out} exists and is not a folder", file=sys.stderr)
+        return 2
+    from labcl_ros.data.synth import generate_dataset
+
+    try:
+        summary = generate_dataset(args.out, args.count, args.seed, args.test_fraction,
+                                   progress=not args.no_progress, workers=args.workers)
+    except OSError as exc:
+        print(f"{PROG}: error: cannot write {args.out}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {summary.training} training and {summary.testing} testing images "
+          f"({summary.junctions} junctions, {summary.slots} slots) to {summary.out_dir}")
+    return 0
+
+
+def _stats(root: Path, split: str) -> int:
+    from labcl_ros.data.synth.stats import collect_stats, format_stats
+
+    try:
+        stats = collect_stats(root, split)
+    except (FileNotFoundError, LabelError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 1
+    if stats.images == 0:
+        print(f"{PROG}: error: no labelled images in the {split} split of {root}", file=sys.stderr)
+        return 1
+    print(format_stats(stats))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
