@@ -1,0 +1,1 @@
+"""Command-line tools, one module per executable, each with `main(argv) -> int`."""

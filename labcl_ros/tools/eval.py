@@ -1,0 +1,304 @@
+"""`labcl_eval`: score parking-slot detections with the PS2.0 protocol of DMPR-PS and LaB-CL.
+
+Two modes:
+  labcl_eval --data DIR --checkpoint PATH --out DIR   detect with the `Detector`, then score
+  labcl_eval --gt DIR --pred DIR [--out DIR]          score prediction files of any detector
+
+Detections are decoded down to a low score (--sweep-floor) so the precision-recall curve can
+sweep the threshold; precision and recall are reported at the detector config's score threshold.
+Predictions are written as raw DMPR label JSON with a trailing score, so `--gt/--pred` on the
+written folder reproduces the numbers. Bad or missing files are reported by name and skipped.
+
+As in DMPR-PS, slots are inferred once from the junctions above the sweep floor and then swept by
+their own score (the smaller of their two junction scores). Junction NMS commutes with the
+threshold, so the junctions at the operating point are exactly the node's; a slot can differ
+only where a junction scoring below the operating threshold lies between its two ends.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+import typing
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+from labcl_ros.config import ConfigError, DetectorConfig, from_dict, load_yaml
+from labcl_ros.data.dataset import ImageError, SampleIndex, find_samples, load_samples, read_image, split_dir
+from labcl_ros.data.labels import PS2_IMAGE_SIZE, LabelError, parse_prediction, prediction_dict, read_label, write_json
+from labcl_ros.evaluation.matching import EvalConfig
+from labcl_ros.evaluation.metrics import ImageResult, evaluate_image, summarise, summarise_by_category
+from labcl_ros.evaluation.report import format_categories, format_overall, pr_figure, summary_dict
+
+PROG = "labcl_eval"
+LOG = logging.getLogger(__name__)
+# Field names of each DetectorConfig section, for reading flattened ROS parameters.
+SECTION_FIELDS = {name: {f.name for f in dataclasses.fields(hint)}
+                  for name, hint in typing.get_type_hints(DetectorConfig).items()}
+
+
+class EvalError(RuntimeError):
+    """A problem with the command's input that ends the run with one message."""
+
+
+def load_detector_params(path: str | Path) -> DetectorConfig:
+    """A DetectorConfig from a plain YAML mapping (`decode:`, `slots:`, `geometry:`) or from a ROS
+    params file (`<node>: ros__parameters: {...}`), whose parameters are the DetectorConfig
+    fields nested, or flattened with dots (`decode.score_threshold`) or underscores
+    (`decode_score_threshold`). Other node parameters (topics, QoS, model) are ignored."""
+    data = load_yaml(path)
+    parameters = _ros_parameters(data, path)
+    if parameters is None:
+        config = from_dict(DetectorConfig, data, str(path))
+    else:
+        config = from_dict(DetectorConfig, _sections_from_parameters(parameters, path), str(path))
+    config.validate()
+    return config
+
+
+def _ros_parameters(data: dict, path: str | Path) -> dict | None:
+    nodes = {name: value for name, value in data.items()
+             if isinstance(value, dict) and "ros__parameters" in value}
+    if not nodes:
+        return None
+    # Prefer the node's own section, then the wildcard; a file for one other node is used as is.
+    for name in ("labcl_node", "/labcl_node", "/**"):
+        if name in nodes:
+            chosen = nodes[name]["ros__parameters"]
+            break
+    else:
+        chosen = next(iter(nodes.values()))["ros__parameters"]
+    if chosen is not None and not isinstance(chosen, dict):
+        raise ConfigError(f"{path}: 'ros__parameters' must be a mapping")
+    return chosen or {}
+
+
+def _flatten(mapping: dict, prefix: str = "") -> Iterator[tuple[str, object]]:
+    for key, value in mapping.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            yield from _flatten(value, name + ".")
+        else:
+            yield name, value
+
+
+def _sections_from_parameters(parameters: dict, path: str | Path) -> dict:
+    sections: dict[str, dict] = {}
+    for name, value in _flatten(parameters):
+        for section, fields in SECTION_FIELDS.items():
+            if name.startswith(section + "."):
+                # A dotted name claims the section, so a misspelt field is an error, not ignored.
+                field = name[len(section) + 1:]
+                if field not in fields:
+                    raise ConfigError(f"{path}: unknown parameter '{name}' (known in {section}: "
+                                      f"{', '.join(sorted(fields))})")
+                sections.setdefault(section, {})[field] = value
+            elif name.startswith(section + "_") and name[len(section) + 1:] in fields:
+                sections.setdefault(section, {})[name[len(section) + 1:]] = value
+    return sections
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Score parking-slot detections with the PS2.0 protocol (DMPR-PS, LaB-CL): a junction\n"
+                    "matches within 10 px at 600 px, 30 degrees and the same shape; a slot when both of its\n"
+                    "ordered ends do. Prints precision and recall at the operating threshold, the 11-point AP\n"
+                    "and a per-category table; with --out writes summary.json and pr_curve.png.",
+        epilog="examples:\n"
+               "  labcl_eval --data ps2.0 --checkpoint model.pt --out runs/eval\n"
+               "  labcl_eval --gt ps2.0 --pred runs/eval/predictions --out runs/rescore",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    detect = parser.add_argument_group("detect and score")
+    detect.add_argument("--data", type=Path, metavar="DIR",
+                        help="dataset root (training/, testing/all/, testing/<category>/) "
+                             "or a flat folder of images with labels beside them")
+    detect.add_argument("--checkpoint", type=Path, default=None, metavar="PATH",
+                        help="model checkpoint (default: the shipped model)")
+    detect.add_argument("--device", default="auto", help="cpu, cuda, cuda:N or auto (default: auto)")
+    detect.add_argument("--batch-size", type=int, default=8, metavar="N", help="images per forward pass (default: 8)")
+    detect.add_argument("--max-images", type=int, default=None, metavar="N",
+                        help="take only the first N labelled images (sorted by name)")
+    score = parser.add_argument_group("score existing predictions")
+    score.add_argument("--gt", type=Path, metavar="DIR", help="labels: a dataset root or a folder of label JSON files")
+    score.add_argument("--pred", type=Path, metavar="DIR",
+                       help="folder of prediction JSON files with the labels' stems")
+    common = parser.add_argument_group("common")
+    common.add_argument("--split", default="testing", choices=["testing", "training"],
+                        help="dataset split (default: testing)")
+    common.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="output folder: predictions/, summary.json, pr_curve.png "
+                             "(required with --data)")
+    common.add_argument("--params", type=Path, default=None, metavar="YAML",
+                        help="detector parameters: a ROS params file such as config/labcl.yaml or a plain "
+                             "YAML mapping of decode/slots/geometry; its score threshold is the operating point")
+    common.add_argument("--threshold", type=float, default=None, metavar="SCORE",
+                        help="operating score threshold (default: the detector config's decode.score_threshold)")
+    common.add_argument("--sweep-floor", type=float, default=EvalConfig.sweep_floor, metavar="SCORE",
+                        help=f"lowest score decoded for the PR curve (default: {EvalConfig.sweep_floor})")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if (args.data is None) == (args.gt is None and args.pred is None):
+        parser.error("give either --data (detect and score) or --gt and --pred (score predictions)")
+    if args.data is None and (args.gt is None or args.pred is None):
+        parser.error("--gt and --pred go together")
+    if args.data is not None and args.out is None:
+        parser.error("--data needs --out for the predictions and the summary")
+    if args.batch_size < 1 or (args.max_images is not None and args.max_images < 1):
+        parser.error("--batch-size and --max-images must be at least 1")
+    try:
+        detector_config = load_detector_params(args.params) if args.params else DetectorConfig()
+        threshold = detector_config.decode.score_threshold if args.threshold is None else args.threshold
+        config = EvalConfig(score_threshold=threshold, sweep_floor=min(args.sweep_floor, threshold))
+        config.validate()
+        if args.data is not None:
+            results, skipped, sources = _detect_and_score(args, detector_config, config)
+        else:
+            results, skipped, sources = _score_predictions(args, config)
+        _report(args, config, results, skipped, sources)
+    except (EvalError, ConfigError, FileNotFoundError, OSError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _chunks(items: Sequence, size: int) -> Iterator[Sequence]:
+    for start in range(0, len(items), size):
+        yield items[start:start + size]
+
+
+def _index(root: Path, split: str, max_images: int | None) -> SampleIndex:
+    index = find_samples(root, split)
+    if max_images is not None:
+        index.samples = index.samples[:max_images]
+    if not index.samples:
+        raise EvalError(f"{split_dir(root, split)}: no images with labels found")
+    return index
+
+
+def _detect_and_score(args: argparse.Namespace, detector_config: DetectorConfig,
+                      config: EvalConfig) -> tuple[list[ImageResult], list[str], dict]:
+    # Imported here so that scoring prediction files never loads torch.
+    from tqdm import tqdm
+
+    from labcl_ros.detector import Detector, default_model_path
+    from labcl_ros.model.checkpoint import CheckpointError
+
+    checkpoint = args.checkpoint or default_model_path()
+    index = _index(args.data, args.split, args.max_images)
+    sweep_config = dataclasses.replace(
+        detector_config, decode=dataclasses.replace(detector_config.decode, score_threshold=config.sweep_floor))
+    try:
+        detector = Detector(checkpoint, sweep_config, device=args.device)
+    except CheckpointError as exc:
+        hint = "" if args.checkpoint else " (this is the shipped model; pass --checkpoint PATH)"
+        raise EvalError(f"{exc}{hint}") from exc
+    except ValueError as exc:  # a bad --device
+        raise EvalError(str(exc)) from exc
+    predictions_dir = args.out / "predictions"
+    predictions_dir.mkdir(parents=True, exist_ok=True)
+    skipped = list(index.skipped)
+    results: list[ImageResult] = []
+    with tqdm(total=len(index.samples), desc="detect", unit="img", disable=None, file=sys.stderr) as progress:
+        for batch in _chunks(index.samples, args.batch_size):
+            loaded, bad = load_samples(list(batch))
+            skipped.extend(bad)
+            detections = detector.detect_batch([image for _, image, _ in loaded])
+            for (sample, _, truth), detection in zip(loaded, detections):
+                stem = sample.image_path.stem
+                write_json(predictions_dir / f"{stem}.json",
+                           prediction_dict(detection.junctions, detection.slots, detection.image_size))
+                results.append(evaluate_image(stem, detection.junctions, detection.slots.pairs,
+                                              detection.slots.score, truth, config, sample.category))
+            progress.update(len(batch))
+    sources = {"mode": "detect", "checkpoint": str(checkpoint), "data": str(args.data), "split": args.split,
+               "params": str(args.params) if args.params else None, "device": str(detector.device)}
+    return results, skipped, sources
+
+
+def _label_files(root: Path, split: str) -> tuple[dict[str, Path], dict[str, str | None], dict[str, Path]]:
+    """Label JSONs by stem, their categories, and the image beside each label where there is one."""
+    folder = split_dir(root, split)
+    if not folder.is_dir():
+        raise EvalError(f"{folder}: label folder not found")
+    labels = {p.stem: p for p in sorted(folder.glob("*.json"))}
+    index = find_samples(root, split)
+    categories = {s.image_path.stem: s.category for s in index.samples}
+    images = {s.image_path.stem: s.image_path for s in index.samples}
+    return labels, categories, images
+
+
+def _score_predictions(args: argparse.Namespace, config: EvalConfig) -> tuple[list[ImageResult], list[str], dict]:
+    if not args.pred.is_dir():
+        raise EvalError(f"{args.pred}: prediction folder not found")
+    labels, categories, images = _label_files(args.gt, args.split)
+    if args.max_images is not None:
+        labels = dict(list(labels.items())[:args.max_images])
+    if not labels:
+        raise EvalError(f"{split_dir(args.gt, args.split)}: no label files found")
+    predictions = {p.stem: p for p in args.pred.glob("*.json")}
+    skipped = [f"{predictions[stem]}: no label {stem}.json in {args.gt}"
+               for stem in sorted(predictions.keys() - labels.keys())]
+    skipped += [f"{path}: no prediction {stem}.json in {args.pred}"
+                for stem, path in labels.items() if stem not in predictions]
+    results = []
+    for stem, label_path in labels.items():
+        if stem not in predictions:
+            continue
+        try:
+            # Normalise with the image's own size when it is there, as detection does.
+            size = (PS2_IMAGE_SIZE, PS2_IMAGE_SIZE)
+            if stem in images:
+                height, width = read_image(images[stem]).shape[:2]
+                size = (width, height)
+            truth = read_label(label_path, size)
+            junctions, pairs, slot_scores = _read_prediction(predictions[stem], size)
+        except (LabelError, ImageError) as exc:
+            skipped.append(str(exc))
+            continue
+        results.append(evaluate_image(stem, junctions, pairs, slot_scores, truth, config, categories.get(stem)))
+    for line in skipped:  # the dataset module reports its own skips the same way
+        LOG.warning("skipped %s", line)
+    sources = {"mode": "score", "gt": str(args.gt), "pred": str(args.pred), "split": args.split,
+               "params": str(args.params) if args.params else None}
+    return results, skipped, sources
+
+
+def _read_prediction(path: Path, size: tuple[int, int]) -> tuple:
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise LabelError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise LabelError(f"{path}: not valid JSON ({exc})") from exc
+    return parse_prediction(data, size, path)
+
+
+def _report(args: argparse.Namespace, config: EvalConfig, results: list[ImageResult], skipped: list[str],
+            sources: dict) -> None:
+    if not results:
+        raise EvalError(f"no image could be scored ({len(skipped)} files skipped)")
+    overall = summarise(results, config.score_threshold)
+    by_category = summarise_by_category(results, config.score_threshold)
+    print(format_overall(overall))
+    table = format_categories(by_category)
+    if table:
+        print(table)
+    print(f"skipped {len(skipped)} files" + (" (named above)" if skipped else ""))
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_json(args.out / "summary.json", summary_dict(overall, by_category, config, skipped, sources))
+        pr_figure(overall).savefig(args.out / "pr_curve.png")
+        print(f"wrote {args.out / 'summary.json'} and {args.out / 'pr_curve.png'}")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
