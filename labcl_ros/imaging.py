@@ -31,6 +31,12 @@ _FROM_BGR: dict[str, int | None] = {
 }
 SUPPORTED_ENCODINGS = tuple(_RAW_ENCODINGS)
 _MAGIC = {"jpeg": b"\xff\xd8\xff", "png": b"\x89PNG\r\n\x1a\n"}
+# Largest compressed frame decoded (8K, about 100 MB as BGR): a few hundred bytes of JPEG or PNG
+# can declare a gigapixel image, which the decoder would allocate before finding the data missing.
+MAX_COMPRESSED_PIXELS = 8192 * 4096
+# JPEG start-of-frame markers (SOF0..SOF15 without DHT, JPG and DAC), which carry the frame size.
+_JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+
 
 
 class ImageDecodeError(ValueError):
@@ -103,10 +109,39 @@ def decode_compressed(data: Any, format: str) -> np.ndarray:  # noqa: A002 - the
         raise ImageDecodeError(f"compressed data ({buffer.size} bytes) is neither JPEG nor PNG")
     if named is not None and named != actual:
         raise ImageDecodeError(f"format '{format}' names {named} but the data is {actual}")
+    declared = _declared_size(memoryview(buffer), actual)
+    if declared is not None and declared[0] * declared[1] > MAX_COMPRESSED_PIXELS:
+        raise ImageDecodeError(
+            f"{actual} header declares {declared[0]} x {declared[1]} pixels, more than the "
+            f"{MAX_COMPRESSED_PIXELS} decoded at most"
+        )
     image = cv2.imdecode(buffer, cv2.IMREAD_COLOR)
     if image is None or image.size == 0:
         raise ImageDecodeError(f"undecodable {actual} data ({buffer.size} bytes)")
     return image
+
+
+def _declared_size(data: memoryview, codec: str) -> tuple[int, int] | None:
+    """(width, height) from a PNG's IHDR or a JPEG's start-of-frame segment; None when not found
+    (the decoder then refuses the data itself)."""
+    if codec == "png":
+        if len(data) < 24 or data[12:16] != b"IHDR":
+            return None
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    at = 2  # after SOI; segments are FF, marker, 2-byte length (which counts itself)
+    while at + 4 <= len(data) and data[at] == 0xFF:
+        marker = data[at + 1]
+        if marker == 0xFF:  # fill byte
+            at += 1
+            continue
+        if marker in _JPEG_SOF:
+            if at + 9 > len(data):
+                return None
+            return int.from_bytes(data[at + 7:at + 9], "big"), int.from_bytes(data[at + 5:at + 7], "big")
+        if marker == 0xDA:  # start of scan without a frame header
+            return None
+        at += 2 + int.from_bytes(data[at + 2:at + 4], "big")
+    return None
 
 
 def encode_raw(image_bgr: np.ndarray, encoding: str, padding: int = 0) -> tuple[int, bytes]:
