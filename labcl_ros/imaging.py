@@ -38,9 +38,13 @@ MAX_COMPRESSED_PIXELS = 8192 * 4096
 _JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
 
 
-
 class ImageDecodeError(ValueError):
-    """An image message that cannot be turned into a BGR image; the message says why."""
+    """An image message that cannot be turned into a BGR image; the message says why and
+    `reason` names the kind of fault in one word, for counting."""
+
+    def __init__(self, message: str, reason: str = "invalid") -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
 def _as_bytes_view(data: Any) -> np.ndarray:
@@ -50,7 +54,8 @@ def _as_bytes_view(data: Any) -> np.ndarray:
             return np.ascontiguousarray(data).reshape(-1).view(np.uint8)
         return np.frombuffer(memoryview(data).cast("B"), dtype=np.uint8)
     except (TypeError, ValueError) as exc:
-        raise ImageDecodeError(f"image data of type {type(data).__name__} is not a byte buffer") from exc
+        raise ImageDecodeError(f"image data of type {type(data).__name__} is not a byte buffer",
+                               "not_a_buffer") from exc
 
 
 def decode_raw(encoding: str, height: int, width: int, step: int, data: Any, is_bigendian: bool) -> np.ndarray:
@@ -62,18 +67,21 @@ def decode_raw(encoding: str, height: int, width: int, step: int, data: Any, is_
     del is_bigendian  # 8-bit channels have no byte order
     if encoding not in _RAW_ENCODINGS:
         raise ImageDecodeError(
-            f"unsupported encoding '{encoding}' (supported: {', '.join(SUPPORTED_ENCODINGS)})"
+            f"unsupported encoding '{encoding}' (supported: {', '.join(SUPPORTED_ENCODINGS)})",
+            "unsupported_encoding",
         )
     channels, conversion = _RAW_ENCODINGS[encoding]
     if height <= 0 or width <= 0:
-        raise ImageDecodeError(f"image has zero size ({width} x {height})")
+        raise ImageDecodeError(f"image has zero size ({width} x {height})", "zero_size")
     row_bytes = width * channels
     if step < row_bytes:
-        raise ImageDecodeError(f"step {step} is smaller than width * channels = {row_bytes} for {encoding}")
+        raise ImageDecodeError(f"step {step} is smaller than width * channels = {row_bytes} for {encoding}",
+                              "step_too_small")
     buffer = _as_bytes_view(data)
     if buffer.size < step * height:
         raise ImageDecodeError(
-            f"data holds {buffer.size} bytes, less than step * height = {step} * {height} = {step * height}"
+            f"data holds {buffer.size} bytes, less than step * height = {step} * {height} = {step * height}",
+            "data_too_short",
         )
     # Rows of `step` bytes, of which the first width * channels are pixels (the rest is padding).
     rows = buffer[: step * height].reshape(height, step)[:, :row_bytes]
@@ -90,13 +98,15 @@ def _codec_named(fmt: str) -> str | None:
     'bgr8; jpeg compressed bgr8'."""
     text = fmt.lower()
     if "compresseddepth" in text:
-        raise ImageDecodeError(f"compressed depth images are not supported (format '{fmt}')")
+        raise ImageDecodeError(f"compressed depth images are not supported (format '{fmt}')",
+                              "unsupported_format")
     named = {codec for codec, words in (("jpeg", ("jpeg", "jpg")), ("png", ("png",)))
              if any(word in text for word in words)}
     if len(named) == 1:
         return named.pop()
     if text.strip() and not named:
-        raise ImageDecodeError(f"unsupported compressed format '{fmt}' (supported: jpeg, png)")
+        raise ImageDecodeError(f"unsupported compressed format '{fmt}' (supported: jpeg, png)",
+                              "unsupported_format")
     return None
 
 
@@ -106,18 +116,19 @@ def decode_compressed(data: Any, format: str) -> np.ndarray:  # noqa: A002 - the
     buffer = _as_bytes_view(data)
     actual = next((codec for codec, magic in _MAGIC.items() if buffer[: len(magic)].tobytes() == magic), None)
     if actual is None:
-        raise ImageDecodeError(f"compressed data ({buffer.size} bytes) is neither JPEG nor PNG")
+        raise ImageDecodeError(f"compressed data ({buffer.size} bytes) is neither JPEG nor PNG", "undecodable")
     if named is not None and named != actual:
-        raise ImageDecodeError(f"format '{format}' names {named} but the data is {actual}")
+        raise ImageDecodeError(f"format '{format}' names {named} but the data is {actual}", "format_mismatch")
     declared = _declared_size(memoryview(buffer), actual)
     if declared is not None and declared[0] * declared[1] > MAX_COMPRESSED_PIXELS:
         raise ImageDecodeError(
             f"{actual} header declares {declared[0]} x {declared[1]} pixels, more than the "
-            f"{MAX_COMPRESSED_PIXELS} decoded at most"
+            f"{MAX_COMPRESSED_PIXELS} decoded at most",
+            "too_large",
         )
     image = cv2.imdecode(buffer, cv2.IMREAD_COLOR)
     if image is None or image.size == 0:
-        raise ImageDecodeError(f"undecodable {actual} data ({buffer.size} bytes)")
+        raise ImageDecodeError(f"undecodable {actual} data ({buffer.size} bytes)", "undecodable")
     return image
 
 

@@ -76,20 +76,21 @@ def test_longer_data_than_needed_is_accepted() -> None:
 
 
 @pytest.mark.parametrize(
-    ("args", "reason"),
+    ("args", "message", "reason"),
     [
-        (("yuv422", 7, 5, 10, b"\0" * 70), "unsupported encoding 'yuv422'"),
-        (("16UC1", 7, 5, 10, b"\0" * 70), "unsupported encoding"),
-        (("bgr8", 7, 5, 14, b"\0" * 98), "step 14 is smaller than width \\* channels = 15"),
-        (("bgr8", 7, 5, 15, b"\0" * 104), "less than step \\* height"),
-        (("bgr8", 0, 5, 15, b""), "zero size"),
-        (("mono8", 7, 0, 0, b""), "zero size"),
-        (("bgr8", 7, 5, 15, "not bytes"), "not a byte buffer"),
+        (("yuv422", 7, 5, 10, b"\0" * 70), "unsupported encoding 'yuv422'", "unsupported_encoding"),
+        (("16UC1", 7, 5, 10, b"\0" * 70), "unsupported encoding", "unsupported_encoding"),
+        (("bgr8", 7, 5, 14, b"\0" * 98), "step 14 is smaller than width \\* channels = 15", "step_too_small"),
+        (("bgr8", 7, 5, 15, b"\0" * 104), "less than step \\* height", "data_too_short"),
+        (("bgr8", 0, 5, 15, b""), "zero size", "zero_size"),
+        (("mono8", 7, 0, 0, b""), "zero size", "zero_size"),
+        (("bgr8", 7, 5, 15, "not bytes"), "not a byte buffer", "not_a_buffer"),
     ],
 )
-def test_raw_rejects_with_reason(args: tuple, reason: str) -> None:
-    with pytest.raises(ImageDecodeError, match=reason):
+def test_raw_rejects_with_reason(args: tuple, message: str, reason: str) -> None:
+    with pytest.raises(ImageDecodeError, match=message) as error:
         decode_raw(*args, False)
+    assert error.value.reason == reason
 
 
 @pytest.mark.parametrize("fmt", ["jpeg", "png"])
@@ -106,21 +107,22 @@ def test_compressed_round_trip(fmt: str) -> None:
 
 
 @pytest.mark.parametrize(
-    ("data", "fmt", "reason"),
+    ("data", "fmt", "message", "reason"),
     [
-        (b"definitely not an image", "jpeg", "neither JPEG nor PNG"),
-        (b"", "png", "neither JPEG nor PNG"),
-        (b"\xff\xd8\xff" + b"\0" * 50, "jpeg", "undecodable jpeg"),
-        (None, "tiff", "unsupported compressed format 'tiff'"),
-        (None, "16UC1; compressedDepth png", "compressed depth"),
-        (None, "png", "names png but the data is jpeg"),
+        (b"definitely not an image", "jpeg", "neither JPEG nor PNG", "undecodable"),
+        (b"", "png", "neither JPEG nor PNG", "undecodable"),
+        (b"\xff\xd8\xff" + b"\0" * 50, "jpeg", "undecodable jpeg", "undecodable"),
+        (None, "tiff", "unsupported compressed format 'tiff'", "unsupported_format"),
+        (None, "16UC1; compressedDepth png", "compressed depth", "unsupported_format"),
+        (None, "png", "names png but the data is jpeg", "format_mismatch"),
     ],
 )
-def test_compressed_rejects_with_reason(data: bytes | None, fmt: str, reason: str) -> None:
+def test_compressed_rejects_with_reason(data: bytes | None, fmt: str, message: str, reason: str) -> None:
     if data is None:
         data = encode_compressed(np.zeros((8, 8, 3), np.uint8), "jpeg")
-    with pytest.raises(ImageDecodeError, match=reason):
+    with pytest.raises(ImageDecodeError, match=message) as error:
         decode_compressed(data, fmt)
+    assert error.value.reason == reason
 
 
 def test_encoders_refuse_unknown_formats() -> None:
