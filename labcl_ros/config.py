@@ -111,7 +111,7 @@ def from_dict(cls: type[T], data: Any, source: str = "<dict>", prefix: str = "")
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ConfigError(f"{source}: '{prefix or 'top level'}' must be a mapping, got {data!r}")
+        raise ConfigError(f"{source}: '{prefix.rstrip('.') or 'top level'}' must be a mapping, got {data!r}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     kwargs = {}

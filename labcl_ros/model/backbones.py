@@ -129,13 +129,21 @@ def load_torchvision_weights(backbone: ResNet, path: str | Path) -> None:
     path = Path(path)
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
-    except (OSError, RuntimeError, EOFError) as exc:
-        raise ValueError(f"{path}: cannot load backbone weights ({exc})") from exc
+    except Exception as exc:  # the weights-only unpickler fails on junk in many ways (KeyError, EOFError, ...)
+        reason = (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise ValueError(f"{path}: cannot load backbone weights ({reason})") from exc
     if isinstance(state, dict) and "state_dict" in state and isinstance(state["state_dict"], dict):
         state = state["state_dict"]
     if not isinstance(state, dict):
         raise ValueError(f"{path}: not a state dict")
     state = {k: v for k, v in state.items() if not k.startswith("fc.")}
-    missing, unexpected = backbone.load_state_dict(state, strict=False)
-    if missing or unexpected:
-        raise ValueError(f"{path}: backbone keys do not match (missing {missing[:5]}, unexpected {unexpected[:5]})")
+    expected = backbone.state_dict()
+    # Older torchvision files have no BatchNorm num_batches_tracked; loading fills those in.
+    missing = sorted(k for k in expected.keys() - state.keys() if not k.endswith("num_batches_tracked"))
+    unexpected = sorted(state.keys() - expected.keys())
+    # load_state_dict raises a bare RuntimeError on a shape mismatch: check it here, by name.
+    wrong = sorted(k for k in expected.keys() & state.keys() if tuple(state[k].shape) != tuple(expected[k].shape))
+    if missing or unexpected or wrong:
+        raise ValueError(f"{path}: backbone keys do not match (missing {missing[:5]}, unexpected {unexpected[:5]}, "
+                         f"wrong shape {wrong[:5]})")
+    backbone.load_state_dict(state, strict=False)

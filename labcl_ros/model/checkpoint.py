@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import pickle
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -89,7 +88,7 @@ def _read(path: Path) -> dict[str, Any]:
         raise CheckpointError(
             f"{path}: refused, it holds pickled objects that are not plain weights ({_first_line(exc)})"
         ) from exc
-    except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as exc:
+    except Exception as exc:  # the weights-only unpickler fails on junk in many ways (KeyError, EOFError, ...)
         raise CheckpointError(f"{path}: truncated or not a checkpoint ({_first_line(exc)})") from exc
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a labcl_ros checkpoint (expected format {FORMAT})")

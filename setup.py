@@ -1,0 +1,43 @@
+"""ament_python package setup, in the style of ros2/demos demo_nodes_py.
+
+Data files are globbed, so a config or launch file that does not exist yet never breaks the build.
+"""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "labcl_ros"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    # The shipped model travels inside the Python package, so importlib.resources finds it
+    # after `pip install` as well as after `colcon build`.
+    package_data={package_name: ["models/*.pt"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", sorted(glob("config/*.yaml") + glob("config/*.xml"))),
+        ("share/" + package_name + "/launch", sorted(glob("launch/*"))),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="labcl_ros maintainers",
+    maintainer_email="labcl-ros@example.com",
+    description="LaB-CL parking-slot detection for ROS 2 (around-view images, DMPR-PS slot rules).",
+    license="Apache-2.0",
+    python_requires=">=3.10",
+    entry_points={
+        "console_scripts": [
+            "labcl_node = labcl_ros.tools.node:main",
+            "labcl_train = labcl_ros.tools.train:main",
+            "labcl_eval = labcl_ros.tools.eval:main",
+            "labcl_replay = labcl_ros.tools.replay:main",
+            "labcl_synth = labcl_ros.tools.synth:main",
+            "labcl_bench = labcl_ros.tools.bench:main",
+            "labcl_export = labcl_ros.tools.export:main",
+        ],
+    },
+)

@@ -1,0 +1,78 @@
+"""The ament_python package: colcon build in a temporary workspace, the installed share files,
+and an executable started the way `ros2 run labcl_ros <exe>` resolves it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow
+
+EXPECTED_EXEC_DEPENDS = {
+    "rclpy", "sensor_msgs", "geometry_msgs", "visualization_msgs", "std_msgs", "diagnostic_msgs",
+    "builtin_interfaces", "python3-numpy", "python3-opencv", "python3-yaml",
+}
+EXECUTABLES = ("labcl_node", "labcl_train", "labcl_eval", "labcl_replay", "labcl_synth", "labcl_bench",
+               "labcl_export")
+
+
+def test_package_xml_is_format_3_ament_python() -> None:
+    root = ET.parse(REPO_ROOT / "package.xml").getroot()
+    assert root.get("format") == "3"
+    assert root.findtext("name") == "labcl_ros"
+    assert {e.text for e in root.findall("exec_depend")} == EXPECTED_EXEC_DEPENDS
+    assert {e.text for e in root.findall("test_depend")} == {"python3-pytest"}
+    assert root.findtext("export/build_type") == "ament_python"
+    assert root.findtext("license") == "Apache-2.0"
+
+
+def test_share_holds_package_xml_config_and_ament_marker(colcon_install: Path) -> None:
+    share = colcon_install / "share" / "labcl_ros"
+    assert (share / "package.xml").read_bytes() == (REPO_ROOT / "package.xml").read_bytes()
+    assert (colcon_install / "share" / "ament_index" / "resource_index" / "packages" / "labcl_ros").is_file()
+    sources = sorted(p.name for p in (REPO_ROOT / "config").glob("*") if p.suffix in (".yaml", ".xml"))
+    installed = sorted(p.name for p in (share / "config").glob("*")) if (share / "config").is_dir() else []
+    assert installed == sources
+    launch = sorted(p.name for p in (REPO_ROOT / "launch").glob("*") if p.is_file())
+    installed_launch = sorted(p.name for p in (share / "launch").glob("*")) if (share / "launch").is_dir() else []
+    assert installed_launch == launch
+
+
+def test_every_console_script_lands_in_lib_package(colcon_install: Path, ros2_run_command) -> None:
+    for name in EXECUTABLES:
+        command = ros2_run_command(colcon_install, name)
+        assert Path(command[0]) == colcon_install / "lib" / "labcl_ros" / name
+
+
+def test_unknown_executable_is_reported(colcon_install: Path, ros2_run_command) -> None:
+    with pytest.raises(AssertionError, match="no executable 'labcl_nope'"):
+        ros2_run_command(colcon_install, "labcl_nope")
+
+
+def test_installed_package_is_imported_not_the_source_tree(colcon_install: Path, installed_env, tmp_path) -> None:
+    script = "import labcl_ros, labcl_ros.detector as d; print(labcl_ros.__file__); print(d.default_model_path())"
+    result = subprocess.run([sys.executable, "-c", script], env=installed_env, cwd=tmp_path,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    module_file, model_path = (Path(line) for line in result.stdout.split())
+    site = colcon_install / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
+    assert module_file.is_relative_to(site)
+    # The shipped model (package data) is looked up inside the installed package.
+    assert model_path.parent == site / "labcl_ros" / "models"
+    shipped = sorted(p.name for p in (REPO_ROOT / "labcl_ros" / "models").glob("*.pt"))
+    assert sorted(p.name for p in model_path.parent.glob("*.pt")) == shipped
+
+
+def test_labcl_eval_starts_the_ros2_run_way(colcon_install: Path, installed_env, ros2_run_command,
+                                            tmp_path) -> None:
+    command = ros2_run_command(colcon_install, "labcl_eval", "--help")
+    result = subprocess.run(command, env=installed_env, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert "usage:" in result.stdout
+    assert "--checkpoint" in result.stdout
+    assert "Traceback" not in result.stderr
