@@ -17,7 +17,7 @@ export MKL_NUM_THREADS ?= $(OMP_NUM_THREADS)
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --upgrade pip setuptools wheel
+	$(PY) -m pip install --upgrade pip
 
 # Reinstall only when requirements.txt is newer than the last successful install.
 $(STAMP): requirements.txt | $(PY)
@@ -33,7 +33,10 @@ test: lint
 	  if [ $$status -eq 5 ]; then echo "make test: pytest collected no tests (exit 5), failing" >&2; fi; \
 	  exit $$status; }
 
+DEMO := labcl_ros/tools/demo.py
 demo: $(STAMP)
+	@test -f $(DEMO) || { echo "make demo: $(DEMO) is not there yet; the node demo with the shipped model" \
+	  "(labcl_ros/models/labcl_light_synth.pt) arrives in a later issue." >&2; exit 1; }
 	$(PY) -m labcl_ros.tools.demo
 
 clean:
