@@ -1,0 +1,94 @@
+"""`labcl_replay` on the command line: the node's params file, summaries and one-line errors."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+
+from labcl_ros.tools.replay import main
+
+PARAMS = """\
+labcl_node:
+  ros__parameters:
+    frame_id: odom
+    publish_debug_image: true
+    decode:
+      score_threshold: {threshold}
+"""
+
+
+def _junction_counts(path: Path) -> tuple[list[int], set[str], set[str]]:
+    with AnyReader([path]) as reader:
+        counts, frames = [], set()
+        for connection, _, raw in reader.messages():
+            message = reader.deserialize(raw, connection.msgtype)
+            headers = [m.header for m in message.markers] if connection.topic == "/slots" else [message.header]
+            frames.update(header.frame_id for header in headers)
+            if connection.topic == "/junctions":
+                counts.append(int(message.width))
+        return counts, frames, set(reader.topics)
+
+
+def test_params_file_sets_thresholds_frame_and_debug_image(tmp_path: Path, bag_of, tiny_checkpoint: Path,
+                                                           capsys: pytest.CaptureFixture) -> None:
+    counts = {}
+    for threshold in (0.05, 0.999):
+        params = tmp_path / f"params_{threshold}.yaml"
+        params.write_text(PARAMS.format(threshold=threshold))
+        out = tmp_path / f"out_{threshold}"
+        assert main([str(bag_of("mcap", False)), "--out", str(out), "--params", str(params), "--model",
+                     str(tiny_checkpoint), "--no-progress", "--batch-size", "3"]) == 0
+        assert "4 frames from /image" in capsys.readouterr().out
+        counts[threshold], frames, topics = _junction_counts(out)
+        assert frames == {"odom"}
+        assert topics == {"/junctions", "/slots", "/debug_image"}
+    assert sum(counts[0.05]) > 0 and sum(counts[0.999]) == 0
+    assert np.all(np.array(counts[0.05]) >= np.array(counts[0.999]))
+
+
+def _fails(argv: list[str], message: str, capsys: pytest.CaptureFixture) -> None:
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert err.count("\n") == 1, err  # one line
+
+
+def test_errors_are_one_line(tmp_path: Path, bag_of, tiny_checkpoint: Path, capsys: pytest.CaptureFixture) -> None:
+    model = ["--model", str(tiny_checkpoint), "--no-progress"]
+    source = str(bag_of("sqlite3", True))
+    _fails([str(tmp_path / "missing"), "--out", str(tmp_path / "o"), *model], "no such bag", capsys)
+    _fails([source, "--out", str(tmp_path / "o"), "--topic", "/camera", *model],
+           "topic '/camera' is not in the bag", capsys)
+    _fails([source, "--out", str(tmp_path / "o"), "--topic", "/labels", *model],
+           "'/labels' has type std_msgs/msg/String", capsys)
+    _fails([source, "--out", str(tmp_path / "o"), "--model", str(tmp_path / "none.pt")],
+           "checkpoint file not found", capsys)
+    bad_params = tmp_path / "bad.yaml"
+    bad_params.write_text("labcl_node:\n  ros__parameters:\n    decode:\n      score_treshold: 0.3\n")
+    _fails([source, "--out", str(tmp_path / "o"), "--params", str(bad_params), *model],
+           "unknown parameter 'decode.score_treshold'", capsys)
+    (tmp_path / "taken").mkdir()
+    _fails([source, "--out", str(tmp_path / "taken"), *model], "refusing to overwrite", capsys)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml", "taken"]
+    with pytest.raises(SystemExit) as usage:
+        main(["--out", str(tmp_path / "o")])
+    assert usage.value.code == 2
+
+
+def test_broken_input_keeps_the_frames_and_says_so(tmp_path: Path, bag_of, tiny_checkpoint: Path,
+                                                   capsys: pytest.CaptureFixture) -> None:
+    broken = tmp_path / "broken"
+    shutil.copytree(bag_of("sqlite3", False), broken)
+    database = next(broken.glob("*.db3"))
+    with database.open("r+b") as stream:
+        stream.seek(database.stat().st_size * 6 // 10)
+        stream.write(b"\xff" * 300_000)
+    assert main([str(broken), "--out", str(tmp_path / "out"), "--model", str(tiny_checkpoint), "--no-progress"]) == 1
+    out = capsys.readouterr().out
+    assert "the input ended early" in out and "the output holds the" in out
+    counts, _, _ = _junction_counts(tmp_path / "out")
+    assert 0 < len(counts) < 4
