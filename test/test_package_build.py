@@ -3,6 +3,8 @@ and an executable started the way `ros2 run labcl_ros <exe>` resolves it."""
 
 from __future__ import annotations
 
+import os
+import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -76,3 +78,30 @@ def test_labcl_eval_starts_the_ros2_run_way(colcon_install: Path, installed_env,
     assert "usage:" in result.stdout
     assert "--checkpoint" in result.stdout
     assert "Traceback" not in result.stderr
+
+
+def test_pip_install_ships_the_model_as_package_data(tmp_path) -> None:
+    """Build and install from a copy of the working tree (the shared tree stays free of build/ and
+    egg-info), with a stand-in model file, and find it through `default_model_path`."""
+    listed = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=REPO_ROOT, capture_output=True,
+                            text=True, check=True).stdout.split("\n")
+    source = tmp_path / "src"
+    for name in filter(None, listed):
+        if (REPO_ROOT / name).is_file():
+            (source / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(REPO_ROOT / name, source / name)
+    (source / "labcl_ros" / "models" / "labcl_light_synth.pt").write_bytes(b"stand-in")
+    target = tmp_path / "site"
+    result = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-build-isolation", "--no-index",
+                             "--quiet", "--target", str(target), str(source)],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    script = "from labcl_ros.detector import default_model_path; print(default_model_path())"
+    env = {**os.environ, "PYTHONPATH": str(target)}
+    result = subprocess.run([sys.executable, "-c", script], env=env, cwd=tmp_path, capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr
+    model_path = Path(result.stdout.strip())
+    assert model_path.is_relative_to(target)
+    assert model_path.read_bytes() == b"stand-in"
+    assert not (target / "test").exists()  # tests are not installed as a package
