@@ -70,6 +70,14 @@ def test_installed_package_is_imported_not_the_source_tree(colcon_install: Path,
     assert sorted(p.name for p in model_path.parent.glob("*.pt")) == shipped
 
 
+def test_every_source_module_is_installed(colcon_install: Path) -> None:
+    """A sub-package without __init__.py would silently be left out by find_packages."""
+    site = colcon_install / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
+    source = {p.relative_to(REPO_ROOT).as_posix() for p in (REPO_ROOT / "labcl_ros").rglob("*.py")}
+    installed = {p.relative_to(site).as_posix() for p in (site / "labcl_ros").rglob("*.py")}
+    assert source - installed == set()
+
+
 def test_labcl_eval_starts_the_ros2_run_way(colcon_install: Path, installed_env, ros2_run_command,
                                             tmp_path) -> None:
     command = ros2_run_command(colcon_install, "labcl_eval", "--help")
