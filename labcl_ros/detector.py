@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 import torch
 
+from labcl_ros.backends import Backend, make_backend
 from labcl_ros.config import DetectorConfig
 from labcl_ros.decoding import decode_junctions
 from labcl_ros.geometry import direction_to_pixels, pixel_yaw_to_vehicle, pixels_to_vehicle, to_pixels
@@ -89,16 +90,20 @@ def vehicle_polygons(detection: Detection, config: DetectorConfig) -> np.ndarray
 
 
 class Detector:
-    """Loads a checkpoint once and detects on BGR uint8 images of any size."""
+    """Loads a checkpoint once and detects on BGR uint8 images of any size.
+
+    `backend` runs the forward pass: 'torch' (default) or 'onnx' (ONNX Runtime, optional
+    dependency), see labcl_ros.backends."""
 
     def __init__(self, model_path: str | Path | None = None, config: DetectorConfig | None = None,
-                 device: str = "auto", require_device: bool = False) -> None:
+                 device: str = "auto", require_device: bool = False, backend: str = "torch") -> None:
         self.model_path = Path(model_path) if model_path else default_model_path()
         checkpoint = load_checkpoint(self.model_path)
         self.metadata = checkpoint.metadata
         self.model_config = checkpoint.model.config
         self.device = resolve_device(device, require_device)
         self.network = InferenceNet(checkpoint.model).eval().to(self.device)
+        self.backend: Backend = make_backend(backend, self.network, self.input_size, self.device)
         self._config = config or DetectorConfig()
         self._config.validate()
 
@@ -132,9 +137,9 @@ class Detector:
             batch[k] = resized[..., ::-1]
         return torch.from_numpy(batch).permute(0, 3, 1, 2)
 
-    @torch.inference_mode()
     def forward(self, batch: torch.Tensor) -> np.ndarray:
-        return self.network(batch.to(self.device)).float().cpu().numpy()
+        """Packed float32 (B, 6, G, G) prediction map of a preprocessed batch."""
+        return self.backend(batch)
 
     def detect(self, image: np.ndarray) -> Detection:
         return self.detect_batch([image])[0]

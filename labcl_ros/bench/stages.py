@@ -1,0 +1,167 @@
+"""Latency of each stage of detection, and the vectorised rules against the per-pair reference.
+
+Each stage is timed on its own over many runs after a warm-up and summarised by its median and
+95th percentile; stages run back to back in one process, so a busy machine shows up as a long
+95th percentile rather than a shifted median.
+"""
+
+from __future__ import annotations
+
+import array
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from functools import partial
+from typing import Any
+
+import numpy as np
+
+from labcl_ros.bench.reference_rules import decode_junctions_reference, infer_slots_reference
+from labcl_ros.config import DecodeConfig, DetectorConfig, SlotConfig
+from labcl_ros.decoding import decode_junctions
+from labcl_ros.detector import Detector
+from labcl_ros.imaging import decode_raw
+from labcl_ros.model.network import PRED_COS, PRED_SCORE, PRED_SHAPE, PRED_SIN, PRED_X, PRED_Y
+from labcl_ros.slots import infer_slots
+from labcl_ros.structures import SHAPE_L, SHAPE_T, Junctions
+
+
+@dataclass
+class Timing:
+    median_ms: float
+    p95_ms: float
+    runs: int
+
+    @classmethod
+    def of(cls, seconds: Sequence[float]) -> Timing:
+        values = np.asarray(seconds, dtype=np.float64) * 1e3
+        return cls(float(np.median(values)), float(np.percentile(values, 95)), len(values))
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def time_call(call: Callable[[], Any], runs: int, warmup: int) -> Timing:
+    for _ in range(warmup):
+        call()
+    seconds = []
+    for _ in range(runs):
+        start = time.perf_counter()
+        call()
+        seconds.append(time.perf_counter() - start)
+    return Timing.of(seconds)
+
+
+@dataclass
+class RawImage:
+    """The fields of a sensor_msgs/Image that `decode_raw` reads, as rclpy delivers them."""
+
+    encoding: str
+    height: int
+    width: int
+    step: int
+    data: array.array
+    is_bigendian: bool = False
+
+    @classmethod
+    def from_bgr(cls, image: np.ndarray) -> RawImage:
+        height, width = image.shape[:2]
+        data = array.array("B")
+        data.frombytes(np.ascontiguousarray(image).tobytes())
+        return cls("bgr8", height, width, width * 3, data)
+
+    def decode(self) -> np.ndarray:
+        return decode_raw(self.encoding, self.height, self.width, self.step, self.data, self.is_bigendian)
+
+
+def detector_stages(detector: Detector, image: np.ndarray, runs: int, warmup: int) -> dict[str, Timing]:
+    """Image conversion, preprocessing, forward, decoding, slot inference and the whole
+    `Detector.detect`, each on the same BGR image."""
+    config: DetectorConfig = detector.config
+    raw = RawImage.from_bgr(image)
+    batch = detector.preprocess([image])
+    prediction = detector.forward(batch)[0]
+    junctions = decode_junctions(prediction, config.decode)
+    height, width = image.shape[:2]
+    metres_per_unit = config.geometry.metres_per_pixel * (width + height) / 2.0
+    return {
+        "image_conversion": time_call(raw.decode, runs, warmup),
+        "preprocess": time_call(lambda: detector.preprocess([image]), runs, warmup),
+        "forward": time_call(lambda: detector.forward(batch), runs, warmup),
+        "decode": time_call(lambda: decode_junctions(prediction, config.decode), runs, warmup),
+        "slots": time_call(lambda: infer_slots(junctions, config.slots, metres_per_unit), runs, warmup),
+        "detect": time_call(lambda: detector.detect(image), runs, warmup),
+    }
+
+
+def batch_throughput(detector: Detector, image: np.ndarray, batch_sizes: Sequence[int], runs: int,
+                     warmup: int) -> dict[int, float]:
+    """Frames per second of `detect_batch` (preprocessing to slots) at each batch size."""
+    fps = {}
+    for size in batch_sizes:
+        images = [image] * size
+        timing = time_call(lambda images=images: detector.detect_batch(images), runs, warmup)
+        fps[size] = size / (timing.median_ms / 1e3)
+    return fps
+
+
+def slot_row_junctions(count: int, rng: np.random.Generator) -> Junctions:
+    """`count` junctions as PS2.0 scenes place them: rows of perpendicular slot entrances above
+    and below the car (T junctions, separators pointing away from the car), jittered, so the
+    rules find real slots rather than rejecting every pair on length."""
+    spacing = 0.27  # entrance length inside DMPR-PS's perpendicular range
+    rows = [(0.1, -np.pi / 2), (0.9, np.pi / 2), (0.3, -np.pi / 2), (0.7, np.pi / 2), (0.5, np.pi / 2)]
+    x, y, direction = [], [], []
+    for k in range(count):
+        row_y, row_direction = rows[(k // 4) % len(rows)]
+        x.append(0.1 + spacing * (k % 4))
+        y.append(row_y)
+        direction.append(row_direction)
+    shape = np.where(rng.random(count) < 0.15, SHAPE_L, SHAPE_T)
+    return Junctions(np.array(x) + rng.normal(0, 0.005, count), np.array(y) + rng.normal(0, 0.005, count),
+                     np.array(direction) + rng.normal(0, 0.03, count), shape, rng.uniform(0.6, 1.0, count))
+
+
+def prediction_map(junctions: Junctions, grid: int, rng: np.random.Generator) -> np.ndarray:
+    """A packed (6, G, G) map whose cells above threshold are exactly `junctions`; the others
+    get low scores, as a trained network gives."""
+    prediction = rng.uniform(0.0, 0.3, (6, grid, grid)).astype(np.float32)
+    cols = np.clip((junctions.x * grid).astype(int), 0, grid - 1)
+    rows = np.clip((junctions.y * grid).astype(int), 0, grid - 1)
+    prediction[PRED_SCORE, rows, cols] = junctions.score
+    prediction[PRED_SHAPE, rows, cols] = np.where(junctions.shape == SHAPE_L, 0.9, 0.1)
+    prediction[PRED_X, rows, cols] = junctions.x * grid - cols
+    prediction[PRED_Y, rows, cols] = junctions.y * grid - rows
+    prediction[PRED_COS, rows, cols] = np.cos(junctions.direction)
+    prediction[PRED_SIN, rows, cols] = np.sin(junctions.direction)
+    return prediction
+
+
+def compare_rules(counts: Sequence[int], grid: int, runs: int, warmup: int, seed: int = 0) -> list[dict[str, float]]:
+    """Vectorised decoding and slot inference against the per-pair Python reference, for each
+    junction count, in this run; checks on the way that both give the same slots."""
+    rng = np.random.default_rng(seed)
+    decode_config, slot_config = DecodeConfig(), SlotConfig()
+    rows = []
+    for count in counts:
+        junctions = slot_row_junctions(count, rng)
+        prediction = prediction_map(junctions, grid, rng)
+        decoded = decode_junctions(prediction, decode_config)
+        slots = infer_slots(decoded, slot_config)
+        reference = infer_slots_reference(decode_junctions_reference(prediction, decode_config), slot_config)
+        if not (np.array_equal(slots.pairs, reference.pairs) and np.array_equal(slots.kind, reference.kind)):
+            raise AssertionError(f"vectorised and reference slot rules disagree on {count} junctions")
+        row: dict[str, float] = {"junctions": len(decoded), "slots": len(slots)}
+        row.update(_versus("decode", partial(decode_junctions, prediction, decode_config),
+                           partial(decode_junctions_reference, prediction, decode_config), runs, warmup))
+        row.update(_versus("slots", partial(infer_slots, decoded, slot_config),
+                           partial(infer_slots_reference, decoded, slot_config), runs, warmup))
+        rows.append(row)
+    return rows
+
+
+def _versus(stage: str, vectorised: Callable[[], Any], reference: Callable[[], Any], runs: int,
+            warmup: int) -> dict[str, float]:
+    fast, slow = time_call(vectorised, runs, warmup), time_call(reference, runs, warmup)
+    return {f"{stage}_vectorised_ms": fast.median_ms, f"{stage}_reference_ms": slow.median_ms,
+            f"{stage}_speedup": slow.median_ms / fast.median_ms}

@@ -1,0 +1,378 @@
+"""`labcl_bench`: how fast detection runs here, stage by stage, and against what the machine allows.
+
+  labcl_bench                                  the shipped model (or its architecture, randomly
+                                               initialised, when the weights are not there yet)
+  labcl_bench --model PATH                     any checkpoint
+  labcl_bench --config config/train_ps2.yaml   the architecture of a training config
+  labcl_bench --backbone resnet50 --input-size 512
+
+Prints per-stage latency (median and 95th percentile after a warm-up), frames per second at
+batch 1 and the best replay batch, peak resident memory, parameters and FLOPs of the inference
+network, the measured matrix-multiply rate and the forward pass as a multiple of the time its
+FLOPs take at that rate, and the vectorised rules against the per-pair Python reference.
+`--json FILE` writes the same figures; `--ablation` times each CPU option of the torch backend.
+Speed does not depend on the weights, so random weights time the same as trained ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import platform
+import sys
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+import labcl_ros
+from labcl_ros.backends import BACKENDS, PRECISIONS, BackendUnavailableError, OnnxBackend, TorchBackend, TorchOptions
+from labcl_ros.bench.flops import count_cost
+from labcl_ros.bench.hardware import cpu_name, cpu_supports_bf16, matmul_flops_per_second, peak_resident_mb
+from labcl_ros.bench.stages import Timing, batch_throughput, compare_rules, detector_stages, time_call
+from labcl_ros.config import ConfigError, from_dict, load_yaml
+from labcl_ros.data.synth import render_scene
+from labcl_ros.detector import Detector, DeviceError, default_model_path
+from labcl_ros.model.checkpoint import CheckpointError, save_checkpoint
+from labcl_ros.model.network import LaBCLNet, ModelConfig
+
+PROG = "labcl_bench"
+LOG = logging.getLogger(__name__)
+SHIPPED_ARCHITECTURE = Path("config") / "train_cpu.yaml"
+RULE_JUNCTION_COUNTS = (2, 5, 10, 20)
+ISSUE_TARGETS = {"node_fps": 30.0, "forward_vs_matmul_bound": 1.3, "node_added_median_ms": 2.0}
+
+
+class BenchError(RuntimeError):
+    """A problem with the command's input that ends the run with one message."""
+
+
+@dataclass
+class ModelChoice:
+    checkpoint: Path
+    weights: str  # what the figures were measured with, for the output
+
+
+def _shipped_architecture_file() -> Path | None:
+    package_root = Path(labcl_ros.__file__).resolve().parents[1]
+    for candidate in (Path.cwd() / SHIPPED_ARCHITECTURE, package_root / SHIPPED_ARCHITECTURE):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _model_config_from_yaml(path: Path) -> ModelConfig:
+    data = load_yaml(path)
+    if "model" not in data:
+        raise BenchError(f"{path}: no 'model' section to take the architecture from")
+    config = from_dict(ModelConfig, data["model"], str(path), "model.")
+    config.validate()
+    return config
+
+
+def _random_checkpoint(config: ModelConfig, folder: Path) -> Path:
+    torch.manual_seed(0)
+    model = LaBCLNet(config).eval()
+    return save_checkpoint(folder / "random.pt", model, {"note": "random weights for labcl_bench"}, inference_only=True)
+
+
+def choose_model(args: argparse.Namespace, folder: Path) -> ModelChoice:
+    if args.model:
+        return ModelChoice(Path(args.model), f"checkpoint {args.model}")
+    if args.config:
+        config = _model_config_from_yaml(Path(args.config))
+        return ModelChoice(_random_checkpoint(config, folder), f"random weights, architecture of {args.config}")
+    if args.backbone or args.input_size:
+        try:
+            config = ModelConfig(backbone=args.backbone or ModelConfig.backbone,
+                                 input_size=args.input_size or ModelConfig.input_size)
+            config.validate()
+        except ValueError as exc:
+            raise BenchError(str(exc)) from exc
+        return ModelChoice(_random_checkpoint(config, folder),
+                           f"random weights, {config.backbone} at {config.input_size} px")
+    shipped = default_model_path()
+    if shipped.is_file():
+        return ModelChoice(shipped, f"shipped model {shipped.name}")
+    architecture = _shipped_architecture_file()
+    if architecture is None:
+        raise BenchError(f"the shipped model {shipped} is not there yet and neither is {SHIPPED_ARCHITECTURE} "
+                         "to take its architecture from; pass --model, --config or --backbone")
+    config = _model_config_from_yaml(architecture)
+    return ModelChoice(_random_checkpoint(config, folder),
+                       f"random weights, shipped architecture from {architecture} (shipped model not found)")
+
+
+def test_image(path: str | None) -> np.ndarray:
+    if path is None:
+        return render_scene(np.random.default_rng(0)).image
+    import cv2
+
+    image = cv2.imread(path, cv2.IMREAD_COLOR)
+    if image is None:
+        raise BenchError(f"{path}: cannot read the image")
+    return image
+
+
+def torch_options(args: argparse.Namespace) -> TorchOptions:
+    return TorchOptions(fuse_batchnorm=not args.no_fuse_bn, channels_last=not args.no_channels_last,
+                        precision=args.precision)
+
+
+def ablation(detector: Detector, image: np.ndarray, runs: int, warmup: int) -> list[dict[str, Any]]:
+    """Forward latency of each backend option on the same batch, and its largest output
+    difference from plain eager fp32 (as `Detector.forward` returns it)."""
+    batch = detector.preprocess([image])
+    plain = TorchBackend(detector.network, detector.device, TorchOptions(fuse_batchnorm=False, channels_last=False))
+    default = TorchBackend(detector.network, detector.device, TorchOptions())
+    reference = plain(batch)
+
+    def autograd_on() -> np.ndarray:
+        return plain.module(batch.to(detector.device)).detach().float().cpu().numpy()
+
+    variants: list[tuple[str, Callable[[], np.ndarray]]] = [
+        ("eager fp32, autograd on (no inference_mode)", autograd_on),
+        ("eager fp32, inference_mode", lambda: plain(batch)),
+    ]
+    fused = TorchBackend(detector.network, detector.device, TorchOptions(channels_last=False))
+    variants.append(("+ BN fused", lambda: fused(batch)))
+    variants.append(("+ BN fused + channels_last (default)", lambda: default(batch)))
+    if detector.device.type == "cuda" or cpu_supports_bf16():
+        bf16 = TorchBackend(detector.network, detector.device, TorchOptions(precision="bf16"))
+        variants.append(("+ BN fused + channels_last + bf16 autocast", lambda: bf16(batch)))
+    try:
+        onnx = OnnxBackend.from_network(detector.network, detector.input_size, detector.device)
+        variants.append(("onnxruntime", lambda: onnx(batch)))
+    except BackendUnavailableError as exc:
+        LOG.warning("ablation without onnxruntime: %s", exc)
+    threads = torch.get_num_threads()
+    rows = []
+    for label, call in variants:
+        timing = time_call(call, runs, warmup)
+        rows.append({"variant": label, "threads": threads, **timing.as_dict(),
+                     "max_abs_diff": float(np.abs(call() - reference).max())})
+    if threads > 1:
+        torch.set_num_threads(1)
+        try:
+            timing = time_call(lambda: default(batch), runs, warmup)
+        finally:
+            torch.set_num_threads(threads)
+        rows.append({"variant": "default, 1 thread", "threads": 1, **timing.as_dict(),
+                     "max_abs_diff": float(np.abs(default(batch) - reference).max())})
+    return rows
+
+
+def message_building(detector: Detector, image: np.ndarray, runs: int, warmup: int) -> Timing | str:
+    """PointCloud2 and MarkerArray of one detection, as the node and replay build them."""
+    try:
+        from std_msgs.msg import Header
+
+        from labcl_ros.ros.messages import junction_cloud, slot_markers
+    except ImportError as exc:
+        return f"not measured: ROS messages cannot be imported ({exc})"
+    detection = detector.detect(image)
+    header = Header(frame_id="base_link")
+
+    def build() -> None:
+        junction_cloud(detection, detector.config, header)
+        slot_markers(detection, detector.config, header)
+
+    return time_call(build, runs, warmup)
+
+
+def node_latency(args: argparse.Namespace, choice: ModelChoice, image: np.ndarray) -> dict[str, Any]:
+    try:
+        from labcl_ros.tools import node  # noqa: F401 - only probing whether the node exists
+    except ImportError as exc:
+        raise BenchError(f"--node is not available: the perception node (labcl_ros.tools.node) is not "
+                         f"in this checkout ({exc})") from exc
+    raise BenchError("--node is not available: the node's end-to-end benchmark is not wired up yet")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    threads = torch.get_num_threads()
+    image = test_image(args.image)
+    with tempfile.TemporaryDirectory(prefix="labcl_bench_") as folder:
+        choice = choose_model(args, Path(folder))
+        detector = Detector(choice.checkpoint, device=args.device, require_device=args.device != "auto",
+                            backend=args.backend)
+        if args.backend == "torch" and torch_options(args) != TorchOptions():
+            detector.backend = TorchBackend(detector.network, detector.device, torch_options(args))
+        config = detector.model_config
+        example = detector.preprocess([image]).to(detector.device)
+        cost = count_cost(detector.network, example)
+        stages = detector_stages(detector, image, args.runs, args.warmup)
+        messages = message_building(detector, image, args.runs, args.warmup)
+        fps = batch_throughput(detector, image, args.batch_sizes, max(3, args.runs // 4), args.warmup)
+        matmul = matmul_flops_per_second(device=detector.device)
+        uses_bf16 = args.backend == "torch" and args.precision != "fp32"
+        matmul_low = (matmul_flops_per_second(device=detector.device, dtype=torch.bfloat16 if args.precision == "bf16"
+                                              else torch.float16) if uses_bf16 else None)
+        bound_ms = cost.flops / (matmul_low or matmul) * 1e3
+        rules = compare_rules(RULE_JUNCTION_COUNTS, config.grid_size, args.runs, args.warmup)
+        ablation_rows = ablation(detector, image, args.runs, args.warmup) if args.ablation else None
+        node = node_latency(args, choice, image) if args.node else None
+    junctions = len(detector.detect(image).junctions)
+    best_batch = max(fps, key=fps.get)
+    report = {
+        "preliminary": "timings on a shared machine; rerun on a quiet one for final figures",
+        "model": {"weights": choice.weights, "backbone": config.backbone, "input_size": config.input_size,
+                  "grid_size": config.grid_size, "parameters": cost.parameters, "macs": cost.macs,
+                  "flops": cost.flops, "gflops": cost.flops / 1e9},
+        "backend": detector.backend.describe(),
+        "machine": {"cpu": cpu_name(), "platform": platform.platform(), "torch": torch.__version__,
+                    "device": str(detector.device), "threads": threads, "cpu_bf16": cpu_supports_bf16(),
+                    "matmul_gflops_fp32": matmul / 1e9,
+                    **({f"matmul_gflops_{args.precision}": matmul_low / 1e9} if matmul_low else {})},
+        "image": {"size": [image.shape[1], image.shape[0]], "source": args.image or "synthetic scene (seed 0)",
+                  "junctions_found": junctions},
+        "stages_ms": {name: timing.as_dict() for name, timing in stages.items()},
+        "message_building_ms": messages.as_dict() if isinstance(messages, Timing) else messages,
+        "fps": {"batch_1": 1e3 / stages["detect"].median_ms, "by_batch": {str(k): v for k, v in fps.items()},
+                "best_batch": best_batch, "best_batch_fps": fps[best_batch]},
+        "forward_vs_matmul_bound": {"forward_median_ms": stages["forward"].median_ms, "bound_ms": bound_ms,
+                                    "ratio": stages["forward"].median_ms / bound_ms,
+                                    "target": ISSUE_TARGETS["forward_vs_matmul_bound"]},
+        "rules_vs_reference": rules,
+        "ablation": ablation_rows,
+        "node": node if node is not None else "not run (pass --node)",
+        "peak_resident_mb": peak_resident_mb(),
+    }
+    return report
+
+
+def format_report(report: dict[str, Any]) -> str:
+    model, machine, stages = report["model"], report["machine"], report["stages_ms"]
+    lines = [
+        f"{PROG} ({report['preliminary']})",
+        f"model     {model['backbone']} at {model['input_size']} px, grid {model['grid_size']}: "
+        f"{model['parameters'] / 1e6:.2f} M parameters, {model['gflops']:.2f} GFLOPs per image",
+        f"weights   {model['weights']}",
+        f"backend   {', '.join(f'{k}={v}' for k, v in report['backend'].items())}",
+        f"machine   {machine['cpu']}, {machine['threads']} threads, {machine['device']}, "
+        f"matmul {machine['matmul_gflops_fp32']:.1f} GFLOP/s fp32, bf16 on the CPU: {machine['cpu_bf16']}",
+        f"image     {report['image']['size'][0]} x {report['image']['size'][1]} {report['image']['source']}, "
+        f"{report['image']['junctions_found']} junctions found",
+        "",
+        f"{'stage':28s} {'median ms':>10s} {'p95 ms':>10s}",
+    ]
+    for name, timing in stages.items():
+        lines.append(f"{name:28s} {timing['median_ms']:10.3f} {timing['p95_ms']:10.3f}")
+    messages = report["message_building_ms"]
+    if isinstance(messages, dict):
+        lines.append(f"{'message_building':28s} {messages['median_ms']:10.3f} {messages['p95_ms']:10.3f}")
+    else:
+        lines.append(f"message_building             {messages}")
+    fps, bound = report["fps"], report["forward_vs_matmul_bound"]
+    by_batch = ", ".join(f"{k}: {v:.1f}" for k, v in fps["by_batch"].items())
+    lines += [
+        "",
+        f"frames per second   batch 1 (detect): {fps['batch_1']:.1f}; replay batches {by_batch}; "
+        f"best batch {fps['best_batch']} ({fps['best_batch_fps']:.1f})",
+        f"forward vs matmul   {bound['forward_median_ms']:.2f} ms against {bound['bound_ms']:.2f} ms for its FLOPs "
+        f"at the measured matmul rate: {bound['ratio']:.2f}x (target <= {bound['target']}x)",
+        "",
+        "vectorised rules against the per-pair Python reference (median ms, speed-up):",
+    ]
+    for row in report["rules_vs_reference"]:
+        lines.append(f"  {row['junctions']:2d} junctions, {row['slots']:2d} slots: "
+                     f"decode {row['decode_vectorised_ms']:.3f} vs {row['decode_reference_ms']:.3f} "
+                     f"({row['decode_speedup']:.1f}x), slots {row['slots_vectorised_ms']:.3f} vs "
+                     f"{row['slots_reference_ms']:.3f} ({row['slots_speedup']:.1f}x)")
+    if report["ablation"]:
+        lines += ["", f"{'forward ablation':50s} {'median ms':>10s} {'p95 ms':>10s} {'max |diff|':>11s}"]
+        for row in report["ablation"]:
+            lines.append(f"{row['variant']:50s} {row['median_ms']:10.3f} {row['p95_ms']:10.3f} "
+                         f"{row['max_abs_diff']:11.2e}")
+    node = report["node"]
+    lines += ["", f"node      {node if isinstance(node, str) else json.dumps(node)}",
+              f"peak resident memory {report['peak_resident_mb']:.0f} MB"]
+    return "\n".join(lines)
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _batch_sizes(text: str) -> list[int]:
+    try:
+        sizes = [int(part) for part in text.split(",")]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"comma-separated batch sizes expected, got '{text}'") from exc
+    if not sizes or min(sizes) < 1:
+        raise argparse.ArgumentTypeError(f"batch sizes must be at least 1, got '{text}'")
+    return sizes
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    which = parser.add_argument_group("model (default: the shipped one)")
+    which.add_argument("--model", help="checkpoint to benchmark")
+    which.add_argument("--config", help="training config whose 'model' section gives the architecture (random weights)")
+    which.add_argument("--backbone", help="backbone name for a random-weight model (resnet18/34/50, light)")
+    which.add_argument("--input-size", type=_positive, help="input size in pixels for --backbone")
+    parser.add_argument("--backend", choices=BACKENDS, default="torch", help="inference backend (default torch)")
+    parser.add_argument("--precision", choices=PRECISIONS, default="fp32",
+                        help="torch autocast precision (bf16 needs AVX512-BF16/AMX on the CPU; fp16 CUDA only)")
+    parser.add_argument("--no-fuse-bn", action="store_true", help="keep batch norms separate (torch backend)")
+    parser.add_argument("--no-channels-last", action="store_true", help="keep NCHW activations (torch backend)")
+    parser.add_argument("--device", default="cpu", help="cpu, cuda[:N] or auto (default cpu)")
+    parser.add_argument("--threads", type=_positive, help="torch intra-op threads (default: torch's, one per core)")
+    parser.add_argument("--runs", type=_positive, default=100, help="timed runs per stage (default 100)")
+    parser.add_argument("--warmup", type=int, default=10, help="untimed runs first (default 10)")
+    parser.add_argument("--batch-sizes", type=_batch_sizes, default=[1, 2, 4, 8],
+                        help="replay batch sizes to try, comma-separated (default 1,2,4,8)")
+    parser.add_argument("--image", help="BGR image file to detect on (default: a synthetic 600 x 600 scene)")
+    parser.add_argument("--ablation", action="store_true", help="time each torch backend option and onnxruntime")
+    parser.add_argument("--node", action="store_true", help="also measure end to end through the real node over DDS")
+    parser.add_argument("--json", help="write the figures to this JSON file")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.WARNING, format=f"{PROG}: %(message)s")
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.model and (args.config or args.backbone or args.input_size):
+        parser.error("--model excludes --config, --backbone and --input-size")
+    if args.config and (args.backbone or args.input_size):
+        parser.error("--config excludes --backbone and --input-size")
+    if args.warmup < 0:
+        parser.error("--warmup must be 0 or more")
+    if args.backend != "torch" and (args.precision != "fp32" or args.no_fuse_bn or args.no_channels_last):
+        parser.error("--precision, --no-fuse-bn and --no-channels-last apply to the torch backend only")
+    try:
+        report = run(args)
+    except (BenchError, ConfigError, CheckpointError, DeviceError, BackendUnavailableError, ValueError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    report["command"] = " ".join([PROG, *(sys.argv[1:] if argv is None else argv)])
+    print(format_report(report))
+    if args.json:
+        try:
+            Path(args.json).write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
+        except OSError as exc:
+            print(f"{PROG}: error: cannot write {args.json} ({exc.strerror or exc})", file=sys.stderr)
+            return 2
+    return 0
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, (np.integer, np.floating)):
+        return value.item()
+    raise TypeError(f"cannot write {type(value).__name__} to JSON")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,79 @@
+"""`labcl_bench` end to end on the tiny model, and its model choice and errors."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+import yaml
+
+from labcl_ros.tools import bench
+
+
+def test_bench_writes_every_figure_to_json(tiny_checkpoint, tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    code = bench.main(["--model", str(tiny_checkpoint), "--runs", "3", "--warmup", "1", "--threads", "1",
+                       "--batch-sizes", "1,2", "--json", str(out)])
+    assert code == 0
+    report = json.loads(out.read_text())
+    for key in ("preliminary", "command", "model", "backend", "machine", "image", "stages_ms", "message_building_ms",
+                "fps", "forward_vs_matmul_bound", "rules_vs_reference", "node", "peak_resident_mb"):
+        assert key in report, key
+    assert set(report["stages_ms"]) == {"image_conversion", "preprocess", "forward", "decode", "slots", "detect"}
+    assert report["stages_ms"]["forward"]["runs"] == 3
+    assert report["model"]["weights"] == f"checkpoint {tiny_checkpoint}"
+    assert report["model"]["grid_size"] == 8 and report["model"]["flops"] == 2 * report["model"]["macs"] > 0
+    assert report["machine"]["threads"] == 1 and report["machine"]["matmul_gflops_fp32"] > 0
+    assert set(report["fps"]["by_batch"]) == {"1", "2"} and report["fps"]["best_batch"] in (1, 2)
+    assert [row["junctions"] for row in report["rules_vs_reference"]] == list(bench.RULE_JUNCTION_COUNTS)
+    assert report["backend"]["name"] == "torch" and report["backend"]["channels_last"] is True
+    assert report["command"].startswith("labcl_bench --model")
+    assert "forward vs matmul" in capsys.readouterr().out
+
+
+def test_bench_ablation_on_the_onnx_backend(tiny_checkpoint, tmp_path):
+    out = tmp_path / "bench.json"
+    assert bench.main(["--model", str(tiny_checkpoint), "--backend", "onnx", "--runs", "2", "--warmup", "0",
+                       "--threads", "1", "--batch-sizes", "1", "--ablation", "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["backend"]["name"] == "onnx"
+    variants = {row["variant"]: row for row in report["ablation"]}
+    assert "onnxruntime" in variants and "+ BN fused + channels_last (default)" in variants
+    assert variants["eager fp32, inference_mode"]["max_abs_diff"] == 0.0
+    assert variants["onnxruntime"]["max_abs_diff"] < 1e-4
+
+
+def test_random_weights_of_the_shipped_architecture_when_the_model_is_absent(tmp_path, monkeypatch,
+                                                                              tiny_model_config):
+    monkeypatch.setattr(bench, "default_model_path", lambda: tmp_path / "absent.pt")
+    monkeypatch.chdir(tmp_path)
+    args = argparse.Namespace(model=None, config=None, backbone=None, input_size=None)
+    monkeypatch.setattr(bench, "_shipped_architecture_file", lambda: None)
+    with pytest.raises(bench.BenchError, match="not there yet"):
+        bench.choose_model(args, tmp_path)
+    (tmp_path / "config").mkdir()
+    architecture = tmp_path / "config" / "train_cpu.yaml"
+    architecture.write_text(yaml.safe_dump({"model": {"backbone": "light", "input_size": 96, "output_stride": 32}}))
+    monkeypatch.setattr(bench, "_shipped_architecture_file", lambda: architecture)
+    choice = bench.choose_model(args, tmp_path)
+    assert "random weights" in choice.weights and "shipped model not found" in choice.weights
+    assert choice.checkpoint.is_file()
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--model", "/nonexistent/model.pt"], "checkpoint file not found"),
+    (["--backbone", "resnet99"], "unknown backbone"),
+    (["--backbone", "light", "--input-size", "100"], "not a multiple"),
+])
+def test_bad_input_gives_one_clear_error(argv, message, capsys):
+    assert bench.main([*argv, "--runs", "1", "--warmup", "0"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_conflicting_options_are_refused(tiny_checkpoint):
+    with pytest.raises(SystemExit):
+        bench.main(["--model", str(tiny_checkpoint), "--backbone", "light"])
+    with pytest.raises(SystemExit):
+        bench.main(["--backend", "onnx", "--precision", "bf16"])

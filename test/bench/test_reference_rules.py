@@ -1,0 +1,83 @@
+"""The per-pair Python DMPR-PS rules (the benchmark's comparison) against the vectorised ones."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from labcl_ros.bench.reference_rules import decode_junctions_reference, infer_slots_reference
+from labcl_ros.bench.stages import prediction_map, slot_row_junctions
+from labcl_ros.config import DecodeConfig, SlotConfig
+from labcl_ros.decoding import decode_junctions
+from labcl_ros.slots.rules import infer_slots
+from labcl_ros.structures import Junctions
+
+unit = st.floats(0.0, 1.0, allow_nan=False)
+angle = st.floats(-math.pi, math.pi, allow_nan=False)
+# Directions near the four axes, as junctions of real slot rows point, plus anything.
+axis_angle = st.one_of(angle, st.sampled_from([0.0, math.pi / 2, -math.pi / 2, math.pi]).flatmap(
+    lambda a: st.floats(a - 0.3, a + 0.3)))
+junction = st.tuples(unit, unit, axis_angle, st.integers(0, 1), st.floats(0.5, 1.0))
+
+
+def _junctions(points: list[tuple[float, float, float, int, float]]) -> Junctions:
+    if not points:
+        return Junctions.empty()
+    return Junctions(*(np.array(column) for column in zip(*points)))
+
+
+def _assert_same_slots(actual, expected) -> None:
+    np.testing.assert_array_equal(actual.a, expected.a)
+    np.testing.assert_array_equal(actual.b, expected.b)
+    np.testing.assert_array_equal(actual.kind, expected.kind)
+    np.testing.assert_array_equal(actual.score, expected.score)
+    np.testing.assert_allclose(actual.polygon, expected.polygon, rtol=0, atol=1e-12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(junction, max_size=20))
+def test_random_junction_sets_give_identical_slots(points):
+    junctions = _junctions(points)
+    _assert_same_slots(infer_slots(junctions, SlotConfig(), 10.0), infer_slots_reference(junctions, SlotConfig(), 10.0))
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(2, 20), st.integers(0, 2**32 - 1))
+def test_slot_rows_give_identical_slots(count, seed):
+    junctions = slot_row_junctions(count, np.random.default_rng(seed))
+    slots = infer_slots(junctions, SlotConfig())
+    _assert_same_slots(slots, infer_slots_reference(junctions, SlotConfig()))
+
+
+def test_slot_rows_do_form_slots():
+    """Otherwise the comparison above and the benchmark would only compare empty results."""
+    slots = infer_slots(slot_row_junctions(20, np.random.default_rng(0)), SlotConfig())
+    assert len(slots) >= 10
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([8, 16]), st.floats(0.0, 0.9))
+def test_random_maps_decode_identically(seed, grid, threshold):
+    rng = np.random.default_rng(seed)
+    prediction = rng.uniform(0.0, 1.0, (6, grid, grid)).astype(np.float32)
+    prediction[4:] = prediction[4:] * 2 - 1
+    config = DecodeConfig(score_threshold=threshold)
+    actual, expected = decode_junctions(prediction, config), decode_junctions_reference(prediction, config)
+    assert len(actual) == len(expected)
+    np.testing.assert_array_equal(actual.x, expected.x)
+    np.testing.assert_array_equal(actual.y, expected.y)
+    np.testing.assert_array_equal(actual.shape, expected.shape)
+    np.testing.assert_array_equal(actual.score, expected.score)
+    # numpy's arctan2 of float32 inputs rounds to float32; the reference works in float64.
+    np.testing.assert_allclose(actual.direction, expected.direction, rtol=0, atol=1e-6)
+
+
+def test_prediction_map_decodes_back_to_its_junctions():
+    rng = np.random.default_rng(3)
+    junctions = slot_row_junctions(12, rng)
+    decoded = decode_junctions(prediction_map(junctions, 16, rng), DecodeConfig())
+    order = np.lexsort(((junctions.x * 16).astype(int), (junctions.y * 16).astype(int)))  # cells, row-major
+    np.testing.assert_allclose(decoded.xy, junctions.xy[order], atol=1e-6)
