@@ -3,11 +3,18 @@
 Data files are globbed, so a config or launch file that does not exist yet never breaks the build.
 """
 
+import os
 from glob import glob
 
 from setuptools import find_packages, setup
 
 package_name = "labcl_ros"
+
+
+def files(*patterns: str) -> list[str]:
+    """Regular files matching any pattern, sorted; a folder or a missing file is left out."""
+    return sorted(path for pattern in patterns for path in glob(pattern) if os.path.isfile(path))
+
 
 setup(
     name=package_name,
@@ -19,8 +26,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", sorted(glob("config/*.yaml") + glob("config/*.xml"))),
-        ("share/" + package_name + "/launch", sorted(glob("launch/*"))),
+        ("share/" + package_name + "/config", files("config/*.yaml", "config/*.xml")),
+        ("share/" + package_name + "/launch", files("launch/*")),
     ],
     install_requires=["setuptools"],
     zip_safe=False,

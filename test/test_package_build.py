@@ -33,6 +33,14 @@ def test_package_xml_is_format_3_ament_python() -> None:
     assert root.findtext("license") == "Apache-2.0"
 
 
+def test_versions_agree() -> None:
+    import labcl_ros
+
+    version = ET.parse(REPO_ROOT / "package.xml").getroot().findtext("version")
+    assert version == labcl_ros.__version__
+    assert f'version="{version}"' in (REPO_ROOT / "setup.py").read_text()
+
+
 def test_share_holds_package_xml_config_and_ament_marker(colcon_install: Path) -> None:
     share = colcon_install / "share" / "labcl_ros"
     assert (share / "package.xml").read_bytes() == (REPO_ROOT / "package.xml").read_bytes()
