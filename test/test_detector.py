@@ -70,6 +70,13 @@ def test_mono_input_equals_grey_bgr(detector) -> None:
     np.testing.assert_allclose(mono.junctions.score, bgr.junctions.score)
 
 
+def test_non_contiguous_views(detector) -> None:
+    rgb = image(96, 120, seed=6)
+    for view in (rgb[..., ::-1], rgb[::-1], rgb[:, ::2], rgb[..., 1]):
+        expected = detector.detect(np.ascontiguousarray(view))
+        np.testing.assert_allclose(detector.detect(view).junctions.score, expected.junctions.score)
+
+
 def test_batch_equals_single_results(detector) -> None:
     images = [image(128, 128, 2), image(300, 200, 3), image(64, 96, 4)]
     batch = detector.detect_batch(images)
