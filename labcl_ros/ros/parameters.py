@@ -1,0 +1,188 @@
+"""The node's ROS parameters: one table of names, defaults, descriptions and ranges.
+
+Every `DetectorConfig` field is a parameter named `<section>.<field>` (`decode.score_threshold`,
+`slots.depth_parallel_m`, `geometry.metres_per_pixel`), so a params file nests them the same way
+the YAML configs do. `load_params_file` reads such a file without a ROS graph (bag replay uses
+the node's file), and the node builds its settings from live values with `settings_from_values`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+
+from labcl_ros.config import ConfigError, DetectorConfig, from_dict, load_yaml
+
+NODE_NAME = "labcl_node"
+QOS_RELIABILITY_CHOICES = ("auto", "reliable", "best_effort")
+DEVICE_CHOICES = ("auto", "cpu", "cuda")
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    name: str
+    default: bool | int | float | str
+    description: str
+    range: tuple[float, float] | None = None
+    read_only: bool = False
+    choices: tuple[str, ...] = ()
+
+    def descriptor(self) -> ParameterDescriptor:
+        descriptor = ParameterDescriptor(name=self.name, type=_parameter_type(self.default),
+                                         description=self.description, read_only=self.read_only)
+        if self.choices:
+            descriptor.additional_constraints = "one of: " + ", ".join(self.choices)
+        if self.range is not None:
+            lo, hi = self.range
+            if isinstance(self.default, int) and not isinstance(self.default, bool):
+                descriptor.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+            else:
+                descriptor.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
+                                                                      step=0.0)]
+        return descriptor
+
+
+def _parameter_type(value: Any) -> int:
+    if isinstance(value, bool):
+        return ParameterType.PARAMETER_BOOL
+    if isinstance(value, int):
+        return ParameterType.PARAMETER_INTEGER
+    if isinstance(value, float):
+        return ParameterType.PARAMETER_DOUBLE
+    return ParameterType.PARAMETER_STRING
+
+
+# Description and range of every DetectorConfig field; the ranges are those of its validate().
+_DETECTOR_FIELDS: dict[str, tuple[str, tuple[float, float]]] = {
+    "decode.score_threshold": ("Junction confidence a grid cell needs to count", (0.0, 1.0)),
+    "decode.boundary": ("Junctions closer than this fraction of the image to its border are dropped", (0.0, 0.49)),
+    "decode.nms_distance": ("Junctions closer than this (fraction of the image, in x and y) are merged",
+                            (0.0, 1.0)),
+    "slots.perpendicular_min_sq": ("Smallest squared entrance length (normalised) of a perpendicular slot",
+                                   (0.0, 2.0)),
+    "slots.perpendicular_max_sq": ("Largest squared entrance length (normalised) of a perpendicular slot",
+                                   (0.0, 2.0)),
+    "slots.parallel_min_sq": ("Smallest squared entrance length (normalised) of a parallel slot", (0.0, 2.0)),
+    "slots.parallel_max_sq": ("Largest squared entrance length (normalised) of a parallel slot", (0.0, 2.0)),
+    "slots.third_point_dot": ("A third junction lies on an entrance when the direction cosine exceeds this",
+                              (-1.0, 1.0)),
+    "slots.bridge_angle": ("Tolerance (rad) of a junction direction against the entrance line", (0.0, math.pi)),
+    "slots.separator_angle": ("Tolerance (rad) of a junction direction against the entrance normal",
+                              (0.0, math.pi)),
+    "slots.slanted_angle": ("Separators deviating more than this (rad) from the normal make a slanted slot",
+                            (0.0, math.pi / 2)),
+    "slots.depth_perpendicular_m": ("Depth (m) drawn for perpendicular slots", (0.0, 50.0)),
+    "slots.depth_parallel_m": ("Depth (m) drawn for parallel slots", (0.0, 50.0)),
+    "slots.depth_slanted_m": ("Depth (m) drawn for slanted slots", (0.0, 50.0)),
+    "geometry.metres_per_pixel": ("Ground distance of one input pixel (PS2.0: 10 m / 600 px)", (1e-6, 10.0)),
+    "geometry.origin_u": ("Column of the pixel under the output frame origin; negative: the image centre",
+                          (-1.0, 100000.0)),
+    "geometry.origin_v": ("Row of the pixel under the output frame origin; negative: the image centre",
+                          (-1.0, 100000.0)),
+}
+_DETECTOR_SECTIONS = ("decode", "slots", "geometry")
+
+
+def _detector_specs() -> list[ParameterSpec]:
+    defaults = DetectorConfig()
+    specs = []
+    for section in _DETECTOR_SECTIONS:
+        for item in dataclasses.fields(getattr(defaults, section)):
+            name = f"{section}.{item.name}"
+            description, value_range = _DETECTOR_FIELDS[name]  # a new config field must be described here
+            specs.append(ParameterSpec(name, getattr(getattr(defaults, section), item.name), description,
+                                       value_range))
+    return specs
+
+
+PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("model_path", "", "Checkpoint file; empty: the shipped model (labcl_ros/models/"
+                  "labcl_light_synth.pt). Read only: restart the node to change it", read_only=True),
+    ParameterSpec("device", "auto", "Inference device (cuda[:N] falls back to the CPU with a warning when "
+                  "CUDA is missing). Read only", read_only=True, choices=(*DEVICE_CHOICES, "cuda:N")),
+    ParameterSpec("compressed", False, "Subscribe to image/compressed (sensor_msgs/CompressedImage, JPEG or "
+                  "PNG) instead of image (sensor_msgs/Image). Read only", read_only=True),
+    ParameterSpec("qos_reliability", "auto", "Reliability of the image subscription; auto follows the image "
+                  "publisher (sensor-data QoS until one appears). Read only", read_only=True,
+                  choices=QOS_RELIABILITY_CHOICES),
+    ParameterSpec("frame_id", "base_link", "frame_id of the published junctions, slots and debug image"),
+    ParameterSpec("publish_debug_image", False, "Publish debug_image: the input with junctions and slots drawn"),
+    *_detector_specs(),
+)
+PARAMETERS_BY_NAME = {spec.name: spec for spec in PARAMETERS}
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    """All parameter values of the node, checked; swapped as a whole when parameters change."""
+
+    model_path: str = ""
+    device: str = "auto"
+    compressed: bool = False
+    qos_reliability: str = "auto"
+    frame_id: str = "base_link"
+    publish_debug_image: bool = False
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+
+
+def settings_from_values(values: dict[str, Any], source: str = "parameters") -> NodeSettings:
+    """NodeSettings from flat parameter values (missing names keep their defaults); a ConfigError
+    names the parameter for an unknown name, a wrong type or an inconsistent configuration."""
+    unknown = sorted(set(values) - PARAMETERS_BY_NAME.keys())
+    if unknown:
+        raise ConfigError(f"{source}: unknown parameter '{unknown[0]}' (known: {', '.join(PARAMETERS_BY_NAME)})")
+    merged = {spec.name: values.get(spec.name, spec.default) for spec in PARAMETERS}
+    for spec in PARAMETERS:
+        value = merged[spec.name]
+        if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
+            merged[spec.name] = value = float(value)  # a params file may write 1 for 1.0
+        if type(value) is not type(spec.default):
+            raise ConfigError(f"{source}: '{spec.name}' must be {type(spec.default).__name__}, got {value!r}")
+        if spec.range is not None and not spec.range[0] <= value <= spec.range[1]:
+            raise ConfigError(f"{source}: '{spec.name}' = {value} is outside [{spec.range[0]}, {spec.range[1]}]")
+    if merged["qos_reliability"] not in QOS_RELIABILITY_CHOICES:
+        raise ConfigError(f"{source}: 'qos_reliability' must be one of {', '.join(QOS_RELIABILITY_CHOICES)}, "
+                          f"got '{merged['qos_reliability']}'")
+    sections: dict[str, dict[str, Any]] = {section: {} for section in _DETECTOR_SECTIONS}
+    for name, value in merged.items():
+        section, _, key = name.partition(".")
+        if section in sections:
+            sections[section][key] = value
+    detector = from_dict(DetectorConfig, sections, source)
+    try:
+        detector.validate()
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from exc
+    plain = {name: merged[name] for name in ("model_path", "device", "compressed", "qos_reliability", "frame_id",
+                                             "publish_debug_image")}
+    return NodeSettings(**plain, detector=detector)
+
+
+def _flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def load_params_file(path: str | Path, node_name: str = NODE_NAME) -> NodeSettings:
+    """The settings a ROS params file (`<node>: ros__parameters: ...`, or `/**`) gives the node."""
+    data = load_yaml(path)
+    sections = [data[key] for key in ("/**", node_name, f"/{node_name}") if key in data]
+    if not sections:
+        raise ConfigError(f"{path}: no '{node_name}:' (or '/**:') section")
+    values: dict[str, Any] = {}
+    for section in sections:
+        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+            raise ConfigError(f"{path}: the '{node_name}' section needs a 'ros__parameters:' mapping")
+        values.update(_flatten(section["ros__parameters"]))
+    return settings_from_values(values, str(path))

@@ -1,0 +1,425 @@
+"""LabclNode over real DDS (the session's isolated ROS_DOMAIN_ID from test/conftest.py): frames
+from other processes and from this one, every encoding, bad input, parameters, drops, diagnostics.
+
+The node runs with the tiny random checkpoint and `decode.score_threshold: 0.0`, so every grid
+cell is a junction and the slot rules find slots: every output is checked against
+`Detector.detect` on the same frame, which is what the node must reproduce.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CompressedImage, Image, PointCloud2
+from visualization_msgs.msg import Marker, MarkerArray
+
+from labcl_ros.config import DecodeConfig, DetectorConfig
+from labcl_ros.detector import Detector
+from labcl_ros.imaging import SUPPORTED_ENCODINGS, decode_compressed, decode_raw, encode_compressed
+from labcl_ros.model.checkpoint import CheckpointError
+from labcl_ros.ros.messages import cloud_points, junction_cloud, slot_markers
+from labcl_ros.ros.node import LabclNode
+from labcl_ros.visualization import draw_detection
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+PUBLISHER_SCRIPT = Path(__file__).with_name("image_publisher.py")
+LARGE_SHM_PROFILE = REPO_ROOT / "config" / "fastdds_large_shm.xml"
+DEADLINE_S = 20.0  # only for failing instead of hanging; nothing asserts on time
+TEST_CONFIG = DetectorConfig(decode=DecodeConfig(score_threshold=0.0))
+NODE_OVERRIDES = {"decode.score_threshold": 0.0, "publish_debug_image": True}
+
+_spec = importlib.util.spec_from_file_location("labcl_test_image_publisher", PUBLISHER_SCRIPT)
+camera = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(camera)
+
+
+def wait_for(condition: Callable[[], bool], what: str, timeout: float = DEADLINE_S) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.01)
+
+
+class Harness:
+    """A LabclNode and a listener node spinning on one executor in a background thread."""
+
+    def __init__(self, context: Context, checkpoint: Path, **overrides) -> None:
+        values = {"model_path": str(checkpoint), "device": "cpu", **NODE_OVERRIDES, **overrides}
+        self.node = LabclNode(context=context,
+                              parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
+        self.listener = rclpy.create_node("labcl_test_listener", context=context)
+        self.junctions: dict[tuple[int, int], PointCloud2] = {}
+        self.slots: dict[tuple[int, int], MarkerArray] = {}
+        self.debug_images: dict[tuple[int, int], Image] = {}
+        self.diagnostics: list[DiagnosticStatus] = []
+        qos = QoSProfile(depth=20)
+        self.listener.create_subscription(PointCloud2, "junctions", self._store(self.junctions), qos)
+        self.listener.create_subscription(MarkerArray, "slots", self._store(self.slots), qos)
+        self.listener.create_subscription(Image, "debug_image", self._store(self.debug_images), qos)
+        self.listener.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.listener)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+        wait_for(lambda: self.node._junctions.get_subscription_count() > 0, "the listener to match")
+
+    @staticmethod
+    def _store(into: dict) -> Callable:
+        def store(message) -> None:
+            header = message.markers[0].header if isinstance(message, MarkerArray) else message.header
+            into[(header.stamp.sec, header.stamp.nanosec)] = message
+
+        return store
+
+    def _on_diagnostics(self, message: DiagnosticArray) -> None:
+        self.diagnostics += [s for s in message.status if s.name.startswith("/labcl_node")]
+
+    def publisher(self, message_type: type, topic: str, reliability: ReliabilityPolicy = ReliabilityPolicy.RELIABLE):
+        publisher = self.listener.create_publisher(message_type, topic, QoSProfile(depth=10, reliability=reliability))
+        wait_for(lambda: publisher.get_subscription_count() > 0, f"the node to subscribe to {topic}")
+        return publisher
+
+    def send(self, publisher, message) -> PointCloud2:
+        """Publish and wait for the node's junctions with the same stamp."""
+        key = (message.header.stamp.sec, message.header.stamp.nanosec)
+        publisher.publish(message)
+        wait_for(lambda: key in self.junctions and key in self.slots, f"the answer to frame {key}")
+        return self.junctions[key]
+
+    def wait_rejected(self, total: int) -> None:
+        wait_for(lambda: self.node.statistics.snapshot().rejected_total >= total, f"{total} rejected frames")
+
+    def latest_diagnostics(self, newer_than: int = 0) -> dict[str, str]:
+        wait_for(lambda: len(self.diagnostics) > newer_than, "a diagnostics message")
+        return {kv.key: kv.value for kv in self.diagnostics[-1].values}
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self._thread.join(timeout=5)
+        self.node.destroy_node()
+        self.listener.destroy_node()
+
+
+@pytest.fixture(scope="module")
+def context() -> Iterator[Context]:
+    context = Context()
+    rclpy.init(context=context)
+    yield context
+    rclpy.shutdown(context=context)
+
+
+@pytest.fixture
+def harness_factory(context: Context, tiny_checkpoint: Path) -> Iterator[Callable[..., Harness]]:
+    made: list[Harness] = []
+
+    def make(**overrides) -> Harness:
+        made.append(Harness(context, tiny_checkpoint, **overrides))
+        return made[-1]
+
+    yield make
+    for harness in made:
+        harness.close()
+
+
+@pytest.fixture(scope="module")
+def reference(tiny_checkpoint: Path) -> Detector:
+    return Detector(tiny_checkpoint, TEST_CONFIG, device="cpu")
+
+
+def check_answer(cloud: PointCloud2, markers: MarkerArray, image_bgr: np.ndarray, reference: Detector,
+                 stamp: tuple[int, int], debug: Image | None = None) -> None:
+    """The node's messages for one frame against Detector.detect on the same image."""
+    expected = reference.detect(image_bgr)
+    assert len(expected.junctions) > 0 and len(expected.slots) > 0, "the test scene must produce detections"
+    assert (cloud.header.stamp.sec, cloud.header.stamp.nanosec) == stamp and cloud.header.frame_id == "base_link"
+    assert [f.name for f in cloud.fields] == ["x", "y", "z", "yaw", "score", "shape", "u", "v"]
+    got = cloud_points(cloud)
+    want = cloud_points(junction_cloud(expected, TEST_CONFIG, cloud.header))
+    assert len(got) == len(want)
+    for name in want.dtype.names:
+        np.testing.assert_allclose(got[name], want[name], rtol=1e-5, atol=1e-5, err_msg=name)
+    # Metres and pixels agree with the PS2.0 mapping: x = (v0 - v) * 10 / 600 around the image centre.
+    height, width = image_bgr.shape[:2]
+    np.testing.assert_allclose(got["x"], (height / 2 - got["v"]) * 10 / 600, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(got["y"], (width / 2 - got["u"]) * 10 / 600, rtol=1e-4, atol=1e-4)
+
+    assert markers.markers[0].action == Marker.DELETEALL
+    want_markers = slot_markers(expected, TEST_CONFIG, cloud.header).markers
+    assert [(m.ns, m.id, m.type) for m in markers.markers] == [(m.ns, m.id, m.type) for m in want_markers]
+    assert all(m.header.frame_id == "base_link" and m.header.stamp == cloud.header.stamp for m in markers.markers)
+    for got_marker, want_marker in zip(markers.markers[1:], want_markers[1:]):
+        np.testing.assert_allclose([(p.x, p.y) for p in got_marker.points],
+                                   [(p.x, p.y) for p in want_marker.points], atol=1e-5)
+
+    if debug is not None:
+        assert debug.encoding == "bgr8" and debug.header == cloud.header
+        drawn = decode_raw(debug.encoding, debug.height, debug.width, debug.step, debug.data, False)
+        # Equal up to a pixel rounded the other way by float noise in the last digit.
+        assert np.mean(drawn != draw_detection(image_bgr, expected)) < 1e-3
+
+
+# Frames from another process ------------------------------------------------------------
+
+@pytest.mark.parametrize("size", [(600, 600), (1920, 1080)], ids=["600x600", "1920x1080"])
+@pytest.mark.parametrize("reliability", ["reliable", "best_effort"])
+def test_frames_from_another_process_are_all_answered(harness_factory, reference, size, reliability) -> None:
+    harness = harness_factory()
+    width, height = size
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")]))
+    if reliability == "best_effort":
+        # Best effort between processes needs the large shared-memory segment on the publishing
+        # side (the default ~0.5 MB segment loses 1 MB frames): what a camera driver needs too.
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(LARGE_SHM_PROFILE)
+    count = 3
+    result = subprocess.run(
+        [sys.executable, str(PUBLISHER_SCRIPT), "--width", str(width), "--height", str(height),
+         "--reliability", reliability, "--count", str(count)],
+        env=env, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    wanted = ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT
+    assert harness.node.reliability == wanted  # followed the publisher's reliability
+    for index in range(count):
+        stamp = (100 + index, 12345)
+        wait_for(lambda stamp=stamp: stamp in harness.debug_images, f"debug image {stamp}")
+        check_answer(harness.junctions[stamp], harness.slots[stamp], camera.frame_image(index, width, height),
+                     reference, stamp, harness.debug_images[stamp])
+    assert harness.node.statistics.snapshot().dropped == 0
+
+
+# Encodings and bad input ----------------------------------------------------------------
+
+def test_every_encoding_with_padded_rows(harness_factory, reference) -> None:
+    harness = harness_factory(qos_reliability="reliable")
+    publisher = harness.publisher(Image, "image")
+    index = 0
+    for encoding in SUPPORTED_ENCODINGS:
+        for padding in (0, 5):
+            for big_endian in (False, True):
+                message = camera.frame_message(index, 160, 120, encoding, padding, None)
+                message.is_bigendian = big_endian
+                message.header.stamp.sec = 200 + index
+                cloud = harness.send(publisher, message)
+                image = decode_raw(encoding, 120, 160, message.step, message.data, big_endian)
+                stamp = (200 + index, 12345)
+                check_answer(cloud, harness.slots[stamp], image, reference, stamp)
+                index += 1
+    assert harness.node.statistics.snapshot().rejected_total == 0
+
+
+@pytest.mark.parametrize("fmt", ["jpeg", "png"])
+def test_compressed_input(harness_factory, reference, fmt) -> None:
+    harness = harness_factory(compressed=True, qos_reliability="reliable")
+    assert harness.node.input_topic == "/image/compressed"
+    publisher = harness.publisher(CompressedImage, "image/compressed")
+    message = camera.frame_message(0, 200, 160, "bgr8", 0, fmt)
+    cloud = harness.send(publisher, message)
+    image = decode_compressed(message.data, fmt)
+    check_answer(cloud, harness.slots[(100, 12345)], image, reference, (100, 12345))
+
+
+def _bad_raw_frames() -> list[tuple[str, Image]]:
+    good = camera.frame_message(0, 64, 48, "bgr8", 0, None)
+    cases = []
+    for reason, changes in [
+        ("unsupported_encoding", {"encoding": "yuv422"}),
+        ("unsupported_encoding", {"encoding": "16UC1"}),
+        ("data_too_short", {"data": good.data[:-1]}),
+        ("zero_size", {"width": 0, "step": 0, "data": good.data[:0]}),
+        ("step_too_small", {"step": 64 * 3 - 1}),
+    ]:
+        message = camera.frame_message(0, 64, 48, "bgr8", 0, None)
+        for name, value in changes.items():
+            setattr(message, name, value)
+        cases.append((reason, message))
+    return cases
+
+
+def test_bad_raw_input_is_counted_and_the_node_keeps_answering(harness_factory) -> None:
+    harness = harness_factory(qos_reliability="reliable")
+    publisher = harness.publisher(Image, "image")
+    cases = _bad_raw_frames()
+    for total, (_, message) in enumerate(cases, start=1):
+        publisher.publish(message)
+        harness.wait_rejected(total)
+        good = camera.frame_message(1, 64, 48, "rgb8", 2, None)
+        good.header.stamp.sec = 300 + total
+        harness.send(publisher, good)  # still answering
+    seen = len(harness.diagnostics)
+    values = harness.latest_diagnostics(newer_than=seen)
+    assert values["frames_rejected"] == str(len(cases))
+    assert values["rejected_unsupported_encoding"] == "2"
+    for reason in ("data_too_short", "zero_size", "step_too_small"):
+        assert values[f"rejected_{reason}"] == "1"
+    assert values["frames_processed"] == str(len(cases))
+    assert harness.diagnostics[-1].level in (DiagnosticStatus.OK, DiagnosticStatus.WARN)
+
+
+def test_bad_compressed_input_is_counted(harness_factory) -> None:
+    harness = harness_factory(compressed=True, qos_reliability="reliable")
+    publisher = harness.publisher(CompressedImage, "image/compressed")
+    png = encode_compressed(camera.frame_image(0, 32, 32), "png")
+    bad = [("undecodable", "jpeg", b"garbage that is no image"),
+           ("undecodable", "png", png[:40]),
+           ("unsupported_format", "tiff", png),
+           ("format_mismatch", "jpeg", png)]
+    for total, (_, fmt, data) in enumerate(bad, start=1):
+        message = CompressedImage(format=fmt)
+        message.data.frombytes(data)
+        publisher.publish(message)
+        harness.wait_rejected(total)
+    good = camera.frame_message(0, 64, 48, "bgr8", 0, "png")
+    harness.send(publisher, good)
+    assert harness.node.statistics.snapshot().rejected == {"format_mismatch": 1, "undecodable": 2,
+                                                           "unsupported_format": 1}
+
+
+# Threading: only the newest frame -------------------------------------------------------
+
+def test_only_the_newest_frame_is_kept_while_the_model_is_busy(harness_factory) -> None:
+    harness = harness_factory(qos_reliability="reliable", publish_debug_image=False)
+    publisher = harness.publisher(Image, "image")
+    release, busy = threading.Event(), threading.Event()
+    detect = harness.node.detector.detect
+
+    def slow_detect(image):
+        busy.set()
+        release.wait(DEADLINE_S)
+        return detect(image)
+
+    harness.node.detector.detect = slow_detect
+    frames = [camera.frame_message(k, 64, 48, "bgr8", 0, None) for k in range(6)]
+    publisher.publish(frames[0])
+    wait_for(busy.is_set, "the worker to start on frame 0")
+    for frame in frames[1:]:
+        publisher.publish(frame)
+    wait_for(lambda: harness.node.statistics.snapshot().received == 6, "all frames to arrive")
+    release.set()
+    wait_for(lambda: (105, 12345) in harness.junctions, "the newest frame's answer")
+    time.sleep(0.2)  # would let a wrongly queued frame through
+    assert sorted(harness.junctions) == [(100, 12345), (105, 12345)]
+    snapshot = harness.node.statistics.snapshot()
+    assert snapshot.dropped == 4 and snapshot.processed == 2
+
+
+# Parameters through the parameter services ----------------------------------------------
+
+def _set(client: AsyncParameterClient, **values) -> list:
+    future = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+    wait_for(future.done, "the set_parameters service")
+    return future.result().results
+
+
+def test_run_time_parameters_applied_and_refused(harness_factory, reference) -> None:
+    harness = harness_factory(qos_reliability="reliable", publish_debug_image=False)
+    publisher = harness.publisher(Image, "image")
+    client = AsyncParameterClient(harness.listener, "labcl_node")
+    assert client.wait_for_services(timeout_sec=DEADLINE_S)
+
+    # A valid change applies from the next frame: fewer junctions, and a new frame_id.
+    (result,) = _set(client, **{"decode.score_threshold": 0.5})
+    assert result.successful
+    (result,) = _set(client, frame_id="odom")
+    assert result.successful
+    assert harness.node.settings.detector.decode.score_threshold == 0.5
+    image = camera.frame_image(0, 600, 600)
+    cloud = harness.send(publisher, camera.frame_message(0, 600, 600, "bgr8", 0, None))
+    expected = Detector(reference.model_path, DetectorConfig(), device="cpu").detect(image)
+    assert cloud.header.frame_id == "odom" and cloud.width == len(expected.junctions) < 64
+    np.testing.assert_allclose(cloud_points(cloud)["score"], expected.junctions.score, rtol=1e-5)
+
+    # Refused, with a reason, old value kept: min > max, out of range, wrong type, read only.
+    refused = {
+        "slots.parallel_min_sq": (0.5, "larger than parallel_max_sq"),
+        "decode.score_threshold": (1.5, "out of range"),
+        "geometry.metres_per_pixel": ("far", "type"),
+        "model_path": ("/elsewhere.pt", "read-only"),
+    }
+    for name, (value, reason) in refused.items():
+        before = harness.node.get_parameter(name).value
+        (result,) = _set(client, **{name: value})
+        assert not result.successful and reason in result.reason.lower(), (name, result.reason)
+        assert harness.node.get_parameter(name).value == before
+    assert harness.node.settings.detector.slots.parallel_min_sq == DetectorConfig().slots.parallel_min_sq
+
+    # Geometry is tunable too, and the debug image can be switched on.
+    assert all(r.successful for r in _set(client, **{"geometry.metres_per_pixel": 0.02,
+                                                     "publish_debug_image": True}))
+    message = camera.frame_message(1, 600, 600, "bgr8", 0, None)
+    cloud = harness.send(publisher, message)
+    wait_for(lambda: (101, 12345) in harness.debug_images, "the debug image after switching it on")
+    points = cloud_points(cloud)
+    np.testing.assert_allclose(points["x"], (300 - points["v"]) * 0.02, rtol=1e-4, atol=1e-4)
+
+
+def test_descriptors_have_descriptions_ranges_and_read_only(harness_factory) -> None:
+    harness = harness_factory(qos_reliability="reliable")
+    client = AsyncParameterClient(harness.listener, "labcl_node")
+    assert client.wait_for_services(timeout_sec=DEADLINE_S)
+    names = ["decode.score_threshold", "slots.depth_parallel_m", "geometry.origin_u", "model_path", "device"]
+    future = client.describe_parameters(names)
+    wait_for(future.done, "describe_parameters")
+    descriptors = {d.name: d for d in future.result().descriptors}
+    assert all(descriptors[name].description for name in names)
+    score = descriptors["decode.score_threshold"].floating_point_range[0]
+    assert (score.from_value, score.to_value) == (0.0, 1.0)
+    assert descriptors["model_path"].read_only and descriptors["device"].read_only
+    assert not descriptors["decode.score_threshold"].read_only
+
+
+# QoS follows the publisher ----------------------------------------------------------------
+
+def test_subscription_follows_the_publishers_reliability(harness_factory) -> None:
+    harness = harness_factory()
+    assert harness.node.reliability == ReliabilityPolicy.BEST_EFFORT  # sensor-data QoS before any publisher
+    reliable = harness.listener.create_publisher(Image, "image", QoSProfile(depth=1))
+    wait_for(lambda: harness.node.reliability == ReliabilityPolicy.RELIABLE, "a reliable subscription")
+    best_effort = harness.listener.create_publisher(
+        Image, "image", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    wait_for(lambda: harness.node.reliability == ReliabilityPolicy.BEST_EFFORT, "best effort for a mixed set")
+    harness.listener.destroy_publisher(best_effort)
+    wait_for(lambda: harness.node.reliability == ReliabilityPolicy.RELIABLE, "reliable again")
+    harness.listener.destroy_publisher(reliable)
+
+
+def test_diagnostics_report_rates_latency_model_and_device(harness_factory, tiny_checkpoint) -> None:
+    harness = harness_factory(qos_reliability="reliable", publish_debug_image=False)
+    publisher = harness.publisher(Image, "image")
+    for index in range(3):
+        harness.send(publisher, camera.frame_message(index, 120, 120, "bgr8", 0, None))
+    values = harness.latest_diagnostics(newer_than=len(harness.diagnostics))
+    status = harness.diagnostics[-1]
+    assert status.name == "/labcl_node: parking slot detection" and status.hardware_id == "cpu"
+    assert values["model"] == str(tiny_checkpoint) and values["device"] == "cpu"
+    assert values["frames_received"] == values["frames_processed"] == "3" and values["frames_dropped"] == "0"
+    assert values["topic"] == "/image" and values["reliability"] == "reliable"
+    for key in ("input_rate_hz", "processed_rate_hz", "latency_median_ms", "latency_p95_ms",
+                "detect_median_ms", "detect_p95_ms"):
+        assert float(values[key]) >= 0.0, key
+    assert float(values["latency_p95_ms"]) >= float(values["latency_median_ms"]) > 0.0
+
+
+def test_missing_or_corrupt_model_stops_the_node_at_start(context, tmp_path) -> None:
+    with pytest.raises(CheckpointError, match="not found"):
+        LabclNode(context=context, parameter_overrides=[Parameter("model_path", value=str(tmp_path / "no.pt"))])
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"PK\x03\x04 this is not a checkpoint")
+    with pytest.raises(CheckpointError, match="corrupt.pt"):
+        LabclNode(context=context, parameter_overrides=[Parameter("model_path", value=str(corrupt))])
