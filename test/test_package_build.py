@@ -64,6 +64,11 @@ def test_unknown_executable_is_reported(colcon_install: Path, ros2_run_command) 
         ros2_run_command(colcon_install, "labcl_nope")
 
 
+def test_prefix_without_the_package_is_reported(tmp_path, ros2_run_command) -> None:
+    with pytest.raises(AssertionError, match="not in the ament index"):
+        ros2_run_command(tmp_path, "labcl_eval")
+
+
 def test_installed_package_is_imported_not_the_source_tree(colcon_install: Path, installed_env, tmp_path) -> None:
     script = "import labcl_ros, labcl_ros.detector as d; print(labcl_ros.__file__); print(d.default_model_path())"
     result = subprocess.run([sys.executable, "-c", script], env=installed_env, cwd=tmp_path,
