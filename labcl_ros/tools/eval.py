@@ -22,7 +22,6 @@ import dataclasses
 import json
 import logging
 import sys
-import typing
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -35,9 +34,6 @@ from labcl_ros.evaluation.report import format_categories, format_overall, pr_fi
 
 PROG = "labcl_eval"
 LOG = logging.getLogger(__name__)
-# Field names of each DetectorConfig section, for reading flattened ROS parameters.
-SECTION_FIELDS = {name: {f.name for f in dataclasses.fields(hint)}
-                  for name, hint in typing.get_type_hints(DetectorConfig).items()}
 
 
 class EvalError(RuntimeError):
@@ -45,60 +41,21 @@ class EvalError(RuntimeError):
 
 
 def load_detector_params(path: str | Path) -> DetectorConfig:
-    """A DetectorConfig from a plain YAML mapping (`decode:`, `slots:`, `geometry:`) or from a ROS
-    params file (`<node>: ros__parameters: {...}`), whose parameters are the DetectorConfig
-    fields nested, or flattened with dots (`decode.score_threshold`) or underscores
-    (`decode_score_threshold`). Other node parameters (topics, QoS, model) are ignored."""
+    """A DetectorConfig from the node's ROS params file (config/labcl.yaml: `labcl_node:` or `/**:`
+    with `ros__parameters`, read exactly as the node and bag replay read it) or from a plain YAML
+    mapping of DetectorConfig (`decode:`, `slots:`, `geometry:`)."""
     data = load_yaml(path)
-    parameters = _ros_parameters(data, path)
-    if parameters is None:
-        config = from_dict(DetectorConfig, data, str(path))
-    else:
-        config = from_dict(DetectorConfig, _sections_from_parameters(parameters, path), str(path))
-    config.validate()
+    if any(isinstance(value, dict) and "ros__parameters" in value for value in data.values()):
+        # Imported here so that a plain mapping needs no ROS message packages.
+        from labcl_ros.ros.parameters import load_params_file
+
+        return load_params_file(path).detector
+    config = from_dict(DetectorConfig, data, str(path))
+    try:
+        config.validate()
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from exc
     return config
-
-
-def _ros_parameters(data: dict, path: str | Path) -> dict | None:
-    nodes = {name: value for name, value in data.items()
-             if isinstance(value, dict) and "ros__parameters" in value}
-    if not nodes:
-        return None
-    # Prefer the node's own section, then the wildcard; a file for one other node is used as is.
-    for name in ("labcl_node", "/labcl_node", "/**"):
-        if name in nodes:
-            chosen = nodes[name]["ros__parameters"]
-            break
-    else:
-        chosen = next(iter(nodes.values()))["ros__parameters"]
-    if chosen is not None and not isinstance(chosen, dict):
-        raise ConfigError(f"{path}: 'ros__parameters' must be a mapping")
-    return chosen or {}
-
-
-def _flatten(mapping: dict, prefix: str = "") -> Iterator[tuple[str, object]]:
-    for key, value in mapping.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            yield from _flatten(value, name + ".")
-        else:
-            yield name, value
-
-
-def _sections_from_parameters(parameters: dict, path: str | Path) -> dict:
-    sections: dict[str, dict] = {}
-    for name, value in _flatten(parameters):
-        for section, fields in SECTION_FIELDS.items():
-            if name.startswith(section + "."):
-                # A dotted name claims the section, so a misspelt field is an error, not ignored.
-                field = name[len(section) + 1:]
-                if field not in fields:
-                    raise ConfigError(f"{path}: unknown parameter '{name}' (known in {section}: "
-                                      f"{', '.join(sorted(fields))})")
-                sections.setdefault(section, {})[field] = value
-            elif name.startswith(section + "_") and name[len(section) + 1:] in fields:
-                sections.setdefault(section, {})[name[len(section) + 1:]] = value
-    return sections
 
 
 def build_parser() -> argparse.ArgumentParser:

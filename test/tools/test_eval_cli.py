@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from labcl_ros.config import ConfigError
+from labcl_ros.config import ConfigError, DetectorConfig
 from labcl_ros.data.labels import label_dict, prediction_dict, read_label, write_json
 from labcl_ros.structures import SHAPE_T, Junctions, Slots
 from labcl_ros.tools.eval import load_detector_params, main
@@ -105,7 +105,7 @@ def test_params_threshold_sets_the_operating_point(tmp_path: Path) -> None:
     make_dataset(data, {"indoor": ["i1"]})
     write_prediction(pred, "i1", [(150, 200, 0, 0.9), (150, 360, 0, 0.4)], [(0, 1)], [0.4])
     params = tmp_path / "labcl.yaml"
-    params.write_text("labcl_node:\n  ros__parameters:\n    image_topic: image\n    decode:\n"
+    params.write_text("labcl_node:\n  ros__parameters:\n    frame_id: map\n    decode:\n"
                       "      score_threshold: 0.3\n")
     assert main(["--gt", str(data), "--pred", str(pred), "--out", str(out), "--params", str(params)]) == 0
     summary = json.loads((out / "summary.json").read_text())
@@ -208,24 +208,30 @@ def test_bad_argument_combinations_exit_with_usage(argv: list[str], capsys: pyte
     assert "labcl_eval: error:" in capsys.readouterr().err
 
 
+REPO_PARAMS = Path(__file__).resolve().parents[2] / "config" / "labcl.yaml"
+
+
+def test_the_node_params_file_gives_the_default_detector_config() -> None:
+    assert load_detector_params(REPO_PARAMS) == DetectorConfig()
+
+
 def test_load_detector_params_from_ros_params_files(tmp_path: Path) -> None:
     nested = tmp_path / "nested.yaml"
-    nested.write_text("labcl_node:\n  ros__parameters:\n    model: ''\n    qos_depth: 1\n"
+    nested.write_text("labcl_node:\n  ros__parameters:\n    frame_id: map\n"
                       "    decode:\n      score_threshold: 0.4\n    slots:\n      depth_parallel_m: 2.5\n")
     config = load_detector_params(nested)
     assert config.decode.score_threshold == 0.4 and config.slots.depth_parallel_m == 2.5
+    assert config.decode.nms_distance == DetectorConfig().decode.nms_distance  # the rest keep their defaults
     flat = tmp_path / "flat.yaml"
-    flat.write_text("/**:\n  ros__parameters:\n    decode.nms_distance: 0.05\n    geometry_metres_per_pixel: 0.02\n"
-                    "    slots_topic: slots\n")
+    flat.write_text("/**:\n  ros__parameters:\n    decode.nms_distance: 0.05\n    geometry.metres_per_pixel: 0.02\n")
     config = load_detector_params(flat)
     assert config.decode.nms_distance == 0.05 and config.geometry.metres_per_pixel == 0.02
-    assert config.decode.score_threshold == 0.5  # untouched fields keep their defaults
     typo = tmp_path / "typo.yaml"
     typo.write_text("labcl_node:\n  ros__parameters:\n    decode.score_treshold: 0.4\n")
     with pytest.raises(ConfigError, match="decode.score_treshold"):
         load_detector_params(typo)
     out_of_range = tmp_path / "range.yaml"
-    out_of_range.write_text("labcl_node:\n  ros__parameters:\n    decode_score_threshold: 1.5\n")
+    out_of_range.write_text("labcl_node:\n  ros__parameters:\n    decode:\n      score_threshold: 1.5\n")
     with pytest.raises(ConfigError, match="score_threshold"):
         load_detector_params(out_of_range)
 
@@ -237,6 +243,9 @@ def test_load_detector_params_from_a_plain_mapping(tmp_path: Path) -> None:
     assert config.decode.score_threshold == 0.25 and config.slots.bridge_angle == pytest.approx(math.radians(10))
     plain.write_text("decode:\n  unknown: 1\n")
     with pytest.raises(ConfigError, match="unknown"):
+        load_detector_params(plain)
+    plain.write_text("slots:\n  parallel_min_sq: 0.5\n  parallel_max_sq: 0.2\n")
+    with pytest.raises(ConfigError, match="plain.yaml.*parallel_min_sq"):
         load_detector_params(plain)
 
 
