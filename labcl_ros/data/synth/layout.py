@@ -106,9 +106,11 @@ def _sample_row(rng: np.random.Generator, lane: np.ndarray, side: int) -> Row:
     # The entrance runs along +lane on the right side and -lane on the left, so n points outward.
     entrance = lane * side
     count = 12
-    phase = rng.uniform(0.0, spacing)
-    t = phase + spacing * (np.arange(count) - count // 2)
-    t += rng.normal(0.0, 1.5, count)  # painted rows are not perfectly regular
+    # Painted rows are not perfectly regular, but every gap stays inside DMPR-PS's length rules.
+    lo, hi = bins[0][0], bins[-1][1]
+    gaps = np.clip(spacing + rng.normal(0.0, 1.5, count - 1), lo, hi)
+    t = np.concatenate([[0.0], np.cumsum(gaps)])
+    t += rng.uniform(0.0, spacing) - t[count // 2]
     start = 0
     stop = count
     starts_here = rng.random() < 0.16
