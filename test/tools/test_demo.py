@@ -1,0 +1,153 @@
+"""labcl_ros.tools.demo: a shortened demo against the real labcl_node process over DDS, its
+scoring, and its refusals."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from builtin_interfaces.msg import Time
+from rosbags.highlevel import AnyReader
+from std_msgs.msg import Header
+
+from labcl_ros.bag.reader import Frame
+from labcl_ros.bag.replay import ReplayOptions, replay
+from labcl_ros.config import DetectorConfig
+from labcl_ros.data.labels import label_dict, parse_label
+from labcl_ros.detector import Detection
+from labcl_ros.model.checkpoint import save_checkpoint
+from labcl_ros.model.network import LaBCLNet, ModelConfig
+from labcl_ros.ros.messages import junction_cloud, slot_markers
+from labcl_ros.ros.parameters import load_params_file
+from labcl_ros.structures import Junctions, Slots
+from labcl_ros.tools.demo import Answer, main, score_answer
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+FRAMES = 3
+
+
+@pytest.fixture(scope="module")
+def eager_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny random network biased to see a junction in every cell, so the node has plenty to send."""
+    torch.manual_seed(0)
+    model = LaBCLNet(ModelConfig(backbone="light", input_size=128, output_stride=16, feature_channels=32,
+                                 projector_hidden=64, projector_out=32, prototype_hidden=64)).eval()
+    with torch.no_grad():
+        model.cls_id.bias.copy_(torch.tensor([-3.0, 3.0]))
+    return save_checkpoint(tmp_path_factory.mktemp("eager") / "eager.pt", model)
+
+
+def _plain(value: object) -> object:
+    """A rosbags message as plain Python values (CDR padding bytes may differ between serialisers)."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, list):
+        return [_plain(item) for item in value]
+    return value
+
+
+def _by_stamp(path: Path) -> dict[str, dict[int, object]]:
+    """Messages per topic as plain values, keyed by their header stamp."""
+    topics: dict[str, dict[int, object]] = {}
+    with AnyReader([path]) as reader:
+        for connection, _, raw in reader.messages():
+            message = reader.deserialize(raw, connection.msgtype)
+            header = message.markers[0].header if connection.topic == "/slots" else message.header
+            stamp = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+            topics.setdefault(connection.topic, {})[stamp] = _plain(message)
+    return topics
+
+
+def test_shortened_demo_against_the_node(tmp_path: Path, eager_checkpoint: Path) -> None:
+    out = tmp_path / "demo"
+    env = dict(os.environ, PYTHONPATH=str(REPO_ROOT))  # ROS_DOMAIN_ID: the session's own, from conftest
+    result = subprocess.run([sys.executable, "-m", "labcl_ros.tools.demo", "--frames", str(FRAMES), "--rate", "4",
+                             "--out", str(out), "--model", str(eager_checkpoint)],
+                            capture_output=True, text=True, timeout=400, env=env, cwd=tmp_path)
+    assert result.returncode == 0, result.stdout + result.stderr + (out / "node.log").read_text()
+    lines = result.stdout.splitlines()
+    frame_lines = [line for line in lines if re.match(r"frame +\d+/3", line)]
+    assert len(frame_lines) == FRAMES
+    answered = [line for line in frame_lines if "latency" in line]
+    assert answered, result.stdout  # at 4 Hz the tiny model keeps up, but the node may drop under load
+    assert "labcl_node stopped (exit code 0)" in result.stdout
+    assert f"{FRAMES} frames played at 4 Hz, {len(answered)} answered" in result.stdout
+    assert re.search(r"slots +\d+ of \d+ labelled found, \d+ predicted: precision", result.stdout)
+    assert re.search(r"latency +publish -> slots received: median [\d.]+ ms, p95 [\d.]+ ms", result.stdout)
+    assert "subscribed to /image (Image, reliable)" in (out / "node.log").read_text()
+
+    # The node's recorded outputs are exactly what offline replay writes for the same frames.
+    recorded = _by_stamp(out / "output_bag")
+    assert len(recorded["/junctions"]) == len(recorded["/slots"]) == len(answered)
+    settings = load_params_file(REPO_ROOT / "config" / "labcl.yaml")
+    replay(ReplayOptions(out / "input_bag", tmp_path / "replayed", config=settings.detector,
+                         frame_id=settings.frame_id, model=eager_checkpoint, batch_size=1, progress=False))
+    replayed = _by_stamp(tmp_path / "replayed")
+    assert set(recorded["/junctions"]) <= set(replayed["/junctions"])
+    for topic in ("/junctions", "/slots"):
+        for stamp, message in recorded[topic].items():
+            assert message == replayed[topic][stamp], f"{topic} at {stamp} differs from replay"
+    assert sum(int(line.split("junctions")[1].split()[0]) for line in answered) > 0
+    stems = sorted(p.stem for p in (out / "scenes" / "training").glob("*.jpg"))
+    pngs = sorted(p.stem for p in (out / "frames").glob("*.png"))
+    assert len(pngs) == len(answered) and set(pngs) <= set(stems)
+
+    # A rerun may replace the folder the demo made; a folder it did not make is refused.
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "thesis.tex").write_text("mine")
+    assert main(["--out", str(foreign), "--model", str(eager_checkpoint)]) == 1
+    assert (foreign / "thesis.tex").read_text() == "mine"
+
+
+def test_missing_model_is_one_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert main(["--out", str(tmp_path / "demo"), "--model", str(tmp_path / "none.pt")]) == 1
+    err = capsys.readouterr().err
+    assert "no model at" in err and "pass --model PATH" in err and "Traceback" not in err
+    assert not (tmp_path / "demo").exists()
+
+
+def test_scoring_recovers_labels_through_the_node_messages() -> None:
+    """An answer that repeats the label must score every junction and slot as found, on a
+    non-square image with a shifted frame origin (the demo inverts the node's geometry)."""
+    width, height = 640, 480
+    junctions = Junctions(x=[0.2, 0.2, 0.7, 0.5], y=[0.3, 0.6, 0.3, 0.8], direction=[0.0, 0.1, np.pi, -1.0],
+                          shape=[0, 0, 1, 0], score=[1.0] * 4)
+    pairs = np.array([[0, 1], [2, 3]])
+    label = label_dict(junctions, pairs, (width, height))
+    truth = parse_label(label, (width, height))
+    config = DetectorConfig()
+    config.geometry.metres_per_pixel = 0.02
+    config.geometry.origin_u = 100.0
+    xy = truth.junctions.xy
+    polygons = np.stack([np.stack([xy[a], xy[b], xy[b] + 0.1, xy[a] + 0.1]) for a, b in pairs])
+    detection = Detection(truth.junctions, Slots(pairs[:, 0], pairs[:, 1], [0.9, 0.8], [0, 1], polygons),
+                          (width, height))
+    header = Header(stamp=Time(sec=3, nanosec=4), frame_id="base_link")
+    answer = Answer(junction_cloud(detection, config, header), slot_markers(detection, config, header), 10.25)
+    frame = Frame(0, 0, 3, 4, "avm", np.zeros((height, width, 3), np.uint8), "scene", label)
+    score = score_answer(frame, answer, 10.0, config)
+    assert (score.junctions, score.slots) == (4, 2)
+    assert score.junction_matches.true_positive.all() and score.junction_matches.num_labels == 4
+    assert score.slot_matches.true_positive.all() and score.slot_matches.num_labels == 2
+    assert score.latency_s == pytest.approx(0.25)
+    # The same answer against a label with the slots reversed (b, a) finds no slot.
+    reversed_label = dict(label, slots=[[b, a, 1, 90.0] for a, b, *_ in label["slots"]])
+    frame.label = reversed_label
+    assert not score_answer(frame, answer, 10.0, config).slot_matches.true_positive.any()
+
+
+def test_help_runs_without_ros(capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit) as done:
+        main(["--help"])
+    assert done.value.code == 0
+    assert "--frames" in capsys.readouterr().out
