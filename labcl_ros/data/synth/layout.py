@@ -30,8 +30,10 @@ MIN_JUNCTION_DISTANCE = 40.0
 # PS2.0 junctions per image (training split): count -> images.
 JUNCTION_COUNT_HISTOGRAM = {1: 2700, 2: 3656, 3: 619, 4: 741, 5: 58, 6: 52, 7: 11, 8: 3, 10: 4}
 # Entrance length histograms (px) of PS2.0, clipped inside DMPR-PS's length rules (127..199, 233..400).
-PERPENDICULAR_LENGTH_BINS = ((128.0, 140.0, 155), (140.0, 160.0, 2486), (160.0, 180.0, 764), (180.0, 198.0, 80))
-PARALLEL_LENGTH_BINS = ((234.0, 300.0, 168), (300.0, 340.0, 187), (340.0, 360.0, 1417), (360.0, 380.0, 1406),
+# Rows of short slots show more slots per image, so the short bins are drawn at half weight to
+# give PS2.0's histogram per slot.
+PERPENDICULAR_LENGTH_BINS = ((128.0, 140.0, 78), (140.0, 160.0, 2486), (160.0, 180.0, 764), (180.0, 198.0, 80))
+PARALLEL_LENGTH_BINS = ((234.0, 300.0, 84), (300.0, 340.0, 120), (340.0, 360.0, 1417), (360.0, 380.0, 1406),
                         (380.0, 399.0, 235))
 # Slanted separators deviate from the entrance normal by this much (degrees): beyond the
 # 15 degree slanted threshold and inside DMPR-PS's 24 degree separator tolerance.
@@ -39,6 +41,9 @@ SLANT_RANGE_DEG = (16.0, 21.0)
 # Separator length (px) per slot kind: 5 m deep perpendicular and slanted slots, 2.2 m parallel.
 SEPARATOR_LENGTH = {SLOT_PERPENDICULAR: 300.0, SLOT_PARALLEL: 132.0, SLOT_SLANTED: 300.0}
 MAX_LAYOUT_TRIES = 400
+# A layout whose images holds k junctions without a slot (with more than one junction) is kept
+# with probability UNPAIRED_ACCEPTANCE ** k, which brings the unpaired share to PS2.0's.
+UNPAIRED_ACCEPTANCE = 0.3
 
 
 @dataclass
@@ -89,8 +94,11 @@ def _normal(e: np.ndarray) -> np.ndarray:
 
 def _lane_angle(rng: np.random.Generator) -> float:
     """Lane direction in the image: mostly along the vertical, sometimes any way."""
-    if rng.random() < 0.84:
-        offset = rng.normal(0.0, np.radians(5.0))
+    draw = rng.random()
+    if draw < 0.83:
+        offset = rng.normal(np.radians(1.5), np.radians(5.0))
+    elif draw < 0.86:  # the car crossing a row of slots, as in 20160816-1-1365
+        offset = np.pi / 2 + rng.normal(0.0, np.radians(6.0))
     else:
         offset = rng.uniform(-np.pi / 2, np.pi / 2)
     return np.pi / 2 + offset
@@ -113,8 +121,8 @@ def _sample_row(rng: np.random.Generator, lane: np.ndarray, side: int) -> Row:
     t += rng.uniform(0.0, spacing) - t[count // 2]
     start = 0
     stop = count
-    starts_here = rng.random() < 0.16
-    ends_here = rng.random() < 0.20
+    starts_here = rng.random() < 0.19
+    ends_here = rng.random() < 0.26
     if starts_here:
         start = int(rng.integers(2, count // 2 + 2))
     if ends_here:
@@ -200,7 +208,9 @@ def sample_layout(rng: np.random.Generator) -> Layout:
         if not _acceptable(rows, labels[0]) or len(labels[0]) == 0:
             continue
         layout = Layout(*labels, rows=rows, lane_direction=lane)
-        if len(layout.xy) == target:
+        # PS2.0 images with several junctions seldom hold one without a partner (about 5 %).
+        unpaired = len(layout.xy) - len(np.unique(layout.slots))
+        if len(layout.xy) == target and rng.random() < UNPAIRED_ACCEPTANCE ** (unpaired if target > 1 else 0):
             return layout
         if best is None or abs(len(best.xy) - target) > abs(len(layout.xy) - target):
             best = layout
