@@ -66,6 +66,11 @@ class FrameStatistics:
             self._latency.append(latency_s)
             self._detect.append(detect_s)
 
+    def samples(self) -> tuple[np.ndarray, np.ndarray]:
+        """Latency and Detector.detect seconds of the last LATENCY_WINDOW processed frames, in order."""
+        with self._lock:
+            return np.array(self._latency, dtype=np.float64), np.array(self._detect, dtype=np.float64)
+
     def snapshot(self) -> StatisticsSnapshot:
         now = self.clock()
         with self._lock:

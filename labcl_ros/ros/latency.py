@@ -1,0 +1,195 @@
+"""What the node adds to `Detector.detect`: decoding the image message, building and publishing
+PointCloud2 and MarkerArray (and the debug image), and the hand-over to the worker thread.
+
+  python -m labcl_ros.ros.latency [--model PATH] [--frames 100] [--size 600] [--debug-image]
+
+Runs a `LabclNode` in this process under the namespace /labcl_latency (so no live node is fed)
+and a camera stand-in that publishes bgr8 frames over DDS, one at a time, each when the previous
+one was answered. Per frame it takes the node's own timings (callback to last publish, and
+detect alone) and the camera's (publish to slots received), and reports median and 95th
+percentile of each minus detect, plus the conversion alone without DDS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+import torch
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import Image, PointCloud2
+from std_msgs.msg import Header
+from visualization_msgs.msg import MarkerArray
+
+from labcl_ros.config import ConfigError, from_dict, load_yaml
+from labcl_ros.detector import DeviceError, default_model_path
+from labcl_ros.imaging import decode_raw
+from labcl_ros.model.checkpoint import CheckpointError, save_checkpoint
+from labcl_ros.model.network import LaBCLNet, ModelConfig
+from labcl_ros.ros.diagnostics import LATENCY_WINDOW
+from labcl_ros.ros.messages import debug_image, junction_cloud, raw_image, slot_markers
+from labcl_ros.ros.node import LabclNode
+
+NAMESPACE = "/labcl_latency"
+ANSWER_TIMEOUT_S = 30.0
+SHIPPED_ARCHITECTURE = Path(__file__).resolve().parents[2] / "config" / "train_cpu.yaml"
+
+
+def _median_p95_ms(seconds: np.ndarray) -> dict[str, float]:
+    median, p95 = np.percentile(seconds, [50, 95]) * 1e3
+    return {"median_ms": float(median), "p95_ms": float(p95)}
+
+
+def test_frame(size: int, seed: int = 0) -> np.ndarray:
+    """A bird's-eye-like frame: grey asphalt with white lines."""
+    rng = np.random.default_rng(seed)
+    image = rng.integers(70, 110, (size, size, 3), dtype=np.uint8)
+    for k in range(1, 5):
+        image[:, k * size // 5 - 2:k * size // 5 + 2] = 230
+    image[size // 2 - 2:size // 2 + 2] = 230
+    return image
+
+
+def measure_added_latency(model_path: str | Path, frames: int = 100, warmup: int = 10, size: int = 600,
+                          device: str = "cpu", debug: bool = False, score_threshold: float | None = None,
+                          ) -> dict[str, Any]:
+    """Median and 95th percentile (ms) of Detector.detect and of what the node adds to it."""
+    frames = min(frames, LATENCY_WINDOW - warmup)
+    image = test_frame(size)
+    overrides = {"model_path": str(model_path), "device": device, "publish_debug_image": debug,
+                 "qos_reliability": "reliable"}
+    if score_threshold is not None:
+        overrides["decode.score_threshold"] = score_threshold
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = LabclNode(context=context, namespace=NAMESPACE,
+                     cli_args=["--ros-args", "-r", f"/diagnostics:={NAMESPACE}/diagnostics"],
+                     parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+    camera = rclpy.create_node("camera", namespace=NAMESPACE, context=context)
+    answered: dict[int, list[float]] = {}
+    ready = threading.Condition()
+
+    def on_output(message: PointCloud2 | MarkerArray) -> None:
+        header = message.header if isinstance(message, PointCloud2) else message.markers[0].header
+        with ready:
+            answered.setdefault(header.stamp.sec, []).append(time.perf_counter())
+            ready.notify_all()
+
+    publisher = camera.create_publisher(Image, "image", QoSProfile(depth=1))
+    camera.create_subscription(PointCloud2, "junctions", on_output, QoSProfile(depth=5))
+    camera.create_subscription(MarkerArray, "slots", on_output, QoSProfile(depth=5))
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(camera)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    sent: dict[int, float] = {}
+    try:
+        deadline = time.monotonic() + ANSWER_TIMEOUT_S
+        while publisher.get_subscription_count() == 0 or node._junctions.get_subscription_count() == 0:
+            if time.monotonic() > deadline:
+                raise RuntimeError("the camera and the node did not discover each other")
+            time.sleep(0.01)
+        for index in range(warmup + frames):
+            message = raw_image(image, Header())
+            message.header.stamp.sec = index
+            sent[index] = time.perf_counter()
+            publisher.publish(message)
+            with ready:
+                if not ready.wait_for(lambda index=index: len(answered.get(index, ())) >= 2,
+                                      ANSWER_TIMEOUT_S):
+                    raise RuntimeError(f"frame {index} was not answered within {ANSWER_TIMEOUT_S} s")
+        latency, detect = (a[-frames:] for a in node.statistics.samples())
+        end_to_end = np.array([max(answered[i]) - sent[i] for i in range(warmup, warmup + frames)])
+        detection = node.detector.detect(image)
+        config = node.settings.detector
+    finally:
+        executor.shutdown()
+        spinner.join(timeout=5)
+        node.destroy_node()
+        camera.destroy_node()
+        context.try_shutdown()
+
+    message = raw_image(image, Header())
+    conversion = []
+    for _ in range(warmup + frames):
+        started = time.perf_counter()
+        decoded = decode_raw(message.encoding, message.height, message.width, message.step, message.data, False)
+        junction_cloud(detection, config, Header())
+        slot_markers(detection, config, Header())
+        if debug:
+            debug_image(decoded, detection, Header())
+        conversion.append(time.perf_counter() - started)
+    return {
+        "image": f"{size} x {size} bgr8", "frames": frames, "debug_image": debug,
+        "junctions": len(detection.junctions), "slots": len(detection.slots),
+        "detect": _median_p95_ms(detect),
+        "node_added": _median_p95_ms(latency - detect),
+        "end_to_end_added": _median_p95_ms(end_to_end - detect),
+        "conversion_only": _median_p95_ms(np.array(conversion[warmup:])),
+    }
+
+
+def format_report(report: dict[str, Any], model: str) -> str:
+    rows = [
+        ("Detector.detect alone", report["detect"]),
+        ("node: image callback -> outputs published, minus detect", report["node_added"]),
+        ("end to end: camera publish -> slots received, minus detect", report["end_to_end_added"]),
+        ("conversion only: decode + PointCloud2 + MarkerArray" + (" + debug image" if report["debug_image"] else ""),
+         report["conversion_only"]),
+    ]
+    lines = [f"labcl_node latency at {report['image']}, {report['frames']} frames, model {model}, debug image "
+             f"{'on' if report['debug_image'] else 'off'}; {report['junctions']} junctions, {report['slots']} slots "
+             "per frame", f"{'':62} median    p95 (ms)"]
+    lines += [f"{name:62} {t['median_ms']:6.2f} {t['p95_ms']:6.2f}" for name, t in rows]
+    return "\n".join(lines)
+
+
+def _random_shipped_architecture(folder: Path) -> Path:
+    """Random weights in the shipped model's architecture: latency does not depend on the weights."""
+    config = from_dict(ModelConfig, load_yaml(SHIPPED_ARCHITECTURE).get("model"), str(SHIPPED_ARCHITECTURE), "model.")
+    torch.manual_seed(0)
+    return save_checkpoint(folder / "random_shipped_architecture.pt", LaBCLNet(config).eval(), inference_only=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m labcl_ros.ros.latency", description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="\n".join(__doc__.splitlines()[2:]))
+    parser.add_argument("--model", type=Path, help="checkpoint (default: the shipped model, or random weights in "
+                        "its architecture from config/train_cpu.yaml while it is not there)")
+    parser.add_argument("--frames", type=int, default=100, help=f"measured frames (at most {LATENCY_WINDOW - 10})")
+    parser.add_argument("--size", type=int, default=600, help="square input size in pixels (default 600)")
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu)")
+    parser.add_argument("--debug-image", action="store_true", help="also draw and publish the debug image")
+    parser.add_argument("--score-threshold", type=float, help="decode.score_threshold (default the node's)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    with tempfile.TemporaryDirectory() as folder:
+        model = args.model or default_model_path()
+        label = str(model)
+        try:
+            if args.model is None and not model.is_file():
+                model = _random_shipped_architecture(Path(folder))
+                label = f"random weights in the architecture of {SHIPPED_ARCHITECTURE.name}"
+            report = measure_added_latency(model, args.frames, size=args.size, device=args.device,
+                                           debug=args.debug_image, score_threshold=args.score_threshold)
+        except (CheckpointError, ConfigError, DeviceError, ValueError, RuntimeError) as exc:
+            print(f"latency: error: {exc}", file=sys.stderr)
+            return 1
+    print(format_report(report, label))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

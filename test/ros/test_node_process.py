@@ -1,0 +1,103 @@
+"""The colcon-installed `labcl_node`, started the way `ros2 run labcl_ros labcl_node` starts it:
+frames in over DDS, detections back, then Ctrl-C (SIGINT) or SIGTERM ends it cleanly."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import Image, PointCloud2
+
+from labcl_ros.imaging import encode_raw
+from labcl_ros.ros.messages import byte_array, cloud_points
+
+pytestmark = pytest.mark.slow
+DEADLINE_S = 30.0  # start-up includes importing torch; only for failing instead of hanging
+EXIT_WITHIN_S = 5.0
+
+
+def _frame(index: int) -> Image:
+    image = np.random.default_rng(index).integers(0, 256, (96, 128, 3), dtype=np.uint8)
+    step, data = encode_raw(image, "rgb8")
+    message = Image(height=96, width=128, encoding="rgb8", step=step, data=byte_array(data))
+    message.header.stamp.sec = 500 + index
+    return message
+
+
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_installed_node_answers_and_stops_on_signal(colcon_install: Path, installed_env: dict, ros2_run_command,
+                                                    tiny_checkpoint: Path, stop_signal: int) -> None:
+    params_file = colcon_install / "share" / "labcl_ros" / "config" / "labcl.yaml"
+    command = ros2_run_command(
+        colcon_install, "labcl_node", "--ros-args", "--params-file", str(params_file),
+        "-p", f"model_path:={tiny_checkpoint}", "-p", "device:=cpu", "-p", "decode.score_threshold:=0.0",
+        "-r", "image:=/test_camera/image")
+    process = subprocess.Popen(command, env=installed_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("labcl_process_test", context=context)
+    try:
+        answers: dict[int, PointCloud2] = {}
+        node.create_subscription(PointCloud2, "junctions", lambda m: answers.setdefault(m.header.stamp.sec, m),
+                                 QoSProfile(depth=10))
+        publisher = node.create_publisher(Image, "/test_camera/image", QoSProfile(depth=5))
+
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+
+        def spin_until(condition, seconds: float) -> bool:
+            deadline = time.monotonic() + seconds
+            while not condition():
+                assert process.poll() is None, f"labcl_node exited early: {process.communicate()[1]}"
+                if time.monotonic() > deadline:
+                    return False
+                executor.spin_once(timeout_sec=0.05)
+            return True
+
+        # The node resubscribes once it sees our reliable publisher; send until the first answer.
+        started, index = time.monotonic(), 0
+        while True:
+            publisher.publish(_frame(index))
+            index += 1
+            if spin_until(lambda: answers, 0.5):
+                break
+            assert time.monotonic() - started < DEADLINE_S, "labcl_node never answered"
+        for _ in range(2):
+            publisher.publish(_frame(index))
+            assert spin_until(lambda i=index: 500 + i in answers, DEADLINE_S), f"frame {index} not answered"
+            index += 1
+        cloud = answers[500 + index - 1]
+        assert cloud.header.frame_id == "base_link" and cloud.width > 0  # every cell is a junction at 0.0
+        assert np.isfinite(cloud_points(cloud)["x"]).all()
+
+        process.send_signal(stop_signal)
+        try:
+            _, stderr = process.communicate(timeout=EXIT_WITHIN_S)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            raise AssertionError(f"labcl_node did not exit within {EXIT_WITHIN_S} s of {stop_signal!r}") from None
+        assert process.returncode == 0, stderr
+        assert "Traceback" not in stderr
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def test_installed_node_refuses_a_missing_model(colcon_install: Path, installed_env: dict, ros2_run_command,
+                                                tmp_path: Path) -> None:
+    command = ros2_run_command(colcon_install, "labcl_node", "--ros-args", "-p",
+                               f"model_path:={tmp_path / 'missing.pt'}")
+    result = subprocess.run(command, env=installed_env, capture_output=True, text=True, timeout=DEADLINE_S)
+    assert result.returncode == 1
+    assert result.stderr.strip() == f"labcl_node: error: {tmp_path / 'missing.pt'}: checkpoint file not found"
