@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rosbags.highlevel import AnyReader
+from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.typesys import Stores, get_typestore
 
 from labcl_ros.imaging import ImageDecodeError, decode_compressed, decode_raw
@@ -186,7 +186,7 @@ class ImageBag:
         images = []
         for connection, log_time, raw in group:
             if connection in self._label_connections:
-                stamp, stem, label = _parse_label_message(self._reader.deserialize(raw, LABEL_TYPE).data)
+                stamp, stem, label = self._label(raw)
                 if stamp is not None:
                     labels[stamp] = (stem, label)
             else:
@@ -196,7 +196,8 @@ class ImageBag:
             try:
                 message = self._reader.deserialize(raw, self.msgtype)
                 image = _decode(message, self.msgtype)
-            except (ImageDecodeError, ValueError) as exc:
+            # A message that does not deserialise is one bad record, not a broken bag.
+            except (ImageDecodeError, ValueError, AnyReaderError) as exc:
                 self.skipped.append(SkippedFrame(index, str(exc)))
                 LOG.warning("%s: frame %d skipped: %s", self.path, index, exc)
                 yield None
@@ -205,6 +206,14 @@ class ImageBag:
             frame = Frame(index, log_time, int(stamp.sec), int(stamp.nanosec), message.header.frame_id, image)
             frame.stem, frame.label = labels.get(frame.stamp_ns, (None, None))
             yield frame
+
+
+    def _label(self, raw: bytes) -> tuple[int | None, str | None, dict | None]:
+        try:
+            return _parse_label_message(self._reader.deserialize(raw, LABEL_TYPE).data)
+        except AnyReaderError as exc:
+            LOG.warning("%s: ignoring a %s message that does not deserialise (%s)", self.path, LABEL_TOPIC, exc)
+            return None, None, None
 
 
 def _decode(message: Any, msgtype: str) -> np.ndarray:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 from pathlib import Path
 
@@ -72,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format=f"{PROG}: %(levelname)s: %(message)s")
     if (args.make_bag is None) == (args.in_bag is None):
         parser.error("give either IN_BAG (replay) or --make-bag DIR")
+    # SIGTERM (`timeout`, `docker stop`) unwinds like Ctrl-C, so the half-written bag is removed.
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         return _make_bag(args) if args.make_bag is not None else _replay(args)
     except (BagError, ConfigError, CheckpointError, DeviceError, OSError) as exc:
@@ -80,6 +83,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; no output bag was written", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def _make_bag(args: argparse.Namespace) -> int:

@@ -70,6 +70,22 @@ def test_encodings_padding_and_undecodable_frames(tmp_path: Path) -> None:
     assert "zero size" in bag.skipped[1].reason
 
 
+def test_a_message_that_does_not_deserialise_is_skipped(tmp_path: Path) -> None:
+    image = np.full((4, 4, 3), 7, np.uint8)
+    with BagWriter(tmp_path / "bag", "sqlite3") as bag:
+        bag.add_topic("/image", "sensor_msgs/msg/Image")
+        good = bag.typestore.types["sensor_msgs/msg/Image"](
+            header=bag.typestore.types["std_msgs/msg/Header"](
+                stamp=bag.typestore.types["builtin_interfaces/msg/Time"](sec=2, nanosec=0), frame_id="cam"),
+            height=4, width=4, encoding="bgr8", is_bigendian=0, step=12, data=image.reshape(-1))
+        bag.write("/image", 1, b"\x00\x01\x00\x00garbage")
+        bag.write("/image", 2, bag.serialize(good, "sensor_msgs/msg/Image"))
+    with ImageBag(tmp_path / "bag") as reader:
+        frames = list(reader.frames())
+    assert [f.index for f in frames] == [1] and frames[0].sec == 2
+    assert [s.index for s in reader.skipped] == [0] and "Could not deserialize" in reader.skipped[0].reason
+
+
 def test_topic_choice(tmp_path: Path) -> None:
     image = np.zeros((4, 4, 3), np.uint8)
     _write_images(tmp_path / "two", [("bgr8", image, 0)], extra_topic=("/other/image", "sensor_msgs/msg/Image"))

@@ -3,14 +3,20 @@
 from __future__ import annotations
 
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
+from labcl_ros.bag.writer import BagWriter
 from labcl_ros.tools.replay import main
 
+REPO_ROOT = Path(__file__).resolve().parents[2]
 PARAMS = """\
 labcl_node:
   ros__parameters:
@@ -92,3 +98,29 @@ def test_broken_input_keeps_the_frames_and_says_so(tmp_path: Path, bag_of, tiny_
     assert "the input ended early" in out and "the output holds the" in out
     counts, _, _ = _junction_counts(tmp_path / "out")
     assert 0 < len(counts) < 4
+
+
+def test_sigterm_leaves_no_half_bag(tmp_path: Path, tiny_checkpoint: Path) -> None:
+    source = tmp_path / "long"
+    with BagWriter(source, "mcap") as bag:  # long enough that the signal lands mid-run
+        types = bag.typestore.types
+        bag.add_topic("/image", "sensor_msgs/msg/Image")
+        pixels = np.zeros(48 * 48 * 3, np.uint8)
+        for k in range(3000):
+            header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=k, nanosec=0),
+                                                  frame_id="cam")
+            message = types["sensor_msgs/msg/Image"](header=header, height=48, width=48, encoding="bgr8",
+                                                     is_bigendian=0, step=144, data=pixels)
+            bag.write("/image", (k + 1) * 1_000_000, bag.serialize(message, "sensor_msgs/msg/Image"))
+    out = tmp_path / "out"
+    process = subprocess.Popen([sys.executable, "-m", "labcl_ros.tools.replay", str(source), "--out", str(out),
+                                "--model", str(tiny_checkpoint), "--no-progress"],
+                               stderr=subprocess.PIPE, text=True, cwd=REPO_ROOT)
+    deadline = time.monotonic() + 120
+    while not list(tmp_path.glob(".out.partial-*")) and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    assert "interrupted; no output bag was written" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["long"]
