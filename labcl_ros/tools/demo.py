@@ -25,7 +25,34 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import Image, PointCloud2
+from std_msgs.msg import Header
+from visualization_msgs.msg import MarkerArray
+
+from labcl_ros.bag.make_bag import make_bag
+from labcl_ros.bag.reader import Frame, ImageBag
+from labcl_ros.bag.writer import BagWriter
+from labcl_ros.config import DetectorConfig
+from labcl_ros.data.labels import parse_label
+from labcl_ros.data.synth import generate_dataset
+from labcl_ros.detector import default_model_path
+from labcl_ros.evaluation.matching import EvalConfig, MatchResult, match_junctions, match_slots, slot_ends
+from labcl_ros.evaluation.metrics import operating_point
+from labcl_ros.geometry import origin_pixel
+from labcl_ros.imaging import decode_raw
+from labcl_ros.ros.messages import cloud_points, raw_image
+from labcl_ros.ros.parameters import load_params_file
+from labcl_ros.structures import Junctions
 
 PROG = "labcl_demo"
 DEMO_SEED = 2026  # not the training seed: the demo's scenes are new to the shipped model
@@ -90,8 +117,7 @@ def demo_environment() -> dict[str, str]:
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     profile = str(share_file("fastdds_large_shm.xml"))
     env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", profile)  # Fast DDS 2.x (Jazzy)
-    env.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", profile)  # Fast DDS 3.x
-    env.setdefault("RMW_FASTRTPS_USE_QOS_FROM_XML", "0")  # the profile changes the transport, not the QoS
+    env.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", profile)  # Fast DDS 3.x, as the launch file sets both
     return dict(env)
 
 
@@ -109,7 +135,6 @@ def prepare_output(out: Path) -> None:
 
 class NodeProcess:
     """`labcl_node` as its own process (the `labcl_node` executable's code), logging to a file."""
-
     def __init__(self, model: Path, params: Path, log_path: Path, env: dict[str, str]) -> None:
         command = [sys.executable, "-m", "labcl_ros.tools.node", "--ros-args", "--params-file", str(params),
                    "-p", f"model_path:={model}", "-p", "publish_debug_image:=true"]
@@ -143,9 +168,8 @@ class NodeProcess:
 @dataclass
 class Answer:
     """What the node sent back for one stamp."""
-
-    cloud: object | None = None  # sensor_msgs/PointCloud2
-    markers: object | None = None  # visualization_msgs/MarkerArray
+    cloud: PointCloud2 | None = None
+    markers: MarkerArray | None = None
     received: float | None = None  # monotonic time when both had arrived
     drawn: bool = False  # its debug image is saved
 
@@ -154,21 +178,19 @@ class Answer:
 class FrameScore:
     junctions: int
     slots: int
-    junction_matches: object  # MatchResult
-    slot_matches: object  # MatchResult
-    latency_s: float | None
+    junction_matches: MatchResult
+    slot_matches: MatchResult
+    latency_s: float
 
 
 @dataclass
 class Session:
-    """The demo's rclpy side: publishes frames, records answers by stamp."""
-
+    """What the playing thread and the subscription callbacks share, under `lock`."""
     frame_stamps: set[int]  # the bag's stamps (ns); answers to other stamps are not recorded
     warm_up_stamp: int
     warm_up_answered: bool = False
     sent: dict[int, float] = field(default_factory=dict)  # stamp ns -> monotonic publish time
     answers: dict[int, Answer] = field(default_factory=dict)
-    debug_images: dict[int, np.ndarray] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
     answered: threading.Condition = field(init=False)
 
@@ -177,8 +199,6 @@ class Session:
 
 
 def run_demo(frames: int, rate: float, out: Path, model: Path | None) -> int:
-    from labcl_ros.detector import default_model_path
-
     model = (model or default_model_path()).resolve()
     if not model.is_file():
         raise DemoError(f"no model at {model}: the shipped model is made by training "
@@ -187,8 +207,6 @@ def run_demo(frames: int, rate: float, out: Path, model: Path | None) -> int:
     prepare_output(out)
     env = demo_environment()
 
-    from labcl_ros.bag.make_bag import make_bag
-    from labcl_ros.data.synth import generate_dataset
 
     print(f"{PROG}: {frames} synthetic scenes (seed {DEMO_SEED}) -> {out / 'input_bag'} at {rate:g} Hz; "
           f"ROS_DOMAIN_ID {env['ROS_DOMAIN_ID']}", flush=True)
@@ -208,15 +226,6 @@ def run_demo(frames: int, rate: float, out: Path, model: Path | None) -> int:
 
 
 def _play_and_record(node: NodeProcess, out: Path, params: Path) -> tuple[list[FrameScore | None], int]:
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile
-    from sensor_msgs.msg import Image
-
-    from labcl_ros.bag.reader import ImageBag
-    from labcl_ros.bag.writer import BagWriter
-    from labcl_ros.ros.parameters import load_params_file
-
     settings = load_params_file(params)
     with ImageBag(out / "input_bag") as bag:
         frames = list(bag.frames())
@@ -242,25 +251,19 @@ def _play_and_record(node: NodeProcess, out: Path, params: Path) -> tuple[list[F
     return scores, len(frames)
 
 
-def _make_client(context, session: Session, record, frames_dir: Path, stems: dict[int, str | None]):
-    import cv2
-    from rclpy.node import Node
-    from rclpy.qos import QoSProfile
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import Image, PointCloud2
-    from visualization_msgs.msg import MarkerArray
+def _make_client(context: rclpy.Context, session: Session, record: BagWriter, frames_dir: Path,
+                 stems: dict[int, str | None]) -> Node:
 
-    from labcl_ros.imaging import decode_raw
 
     client = Node("labcl_demo", context=context)
     frames_dir.mkdir()
     record.add_topic("/junctions", "sensor_msgs/msg/PointCloud2")
     record.add_topic("/slots", "visualization_msgs/msg/MarkerArray")
 
-    def stamp_ns(header) -> int:
+    def stamp_ns(header: Header) -> int:
         return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
-    def on_output(topic: str, msgtype, raw: bytes) -> None:
+    def on_output(topic: str, msgtype: type, raw: bytes) -> None:
         message = deserialize_message(raw, msgtype)
         stamp = stamp_ns(message.markers[0].header if topic == "slots" else message.header)
         with session.lock:
@@ -300,17 +303,12 @@ def _make_client(context, session: Session, record, frames_dir: Path, stems: dic
     return client
 
 
-def _image_message(frame, stamp_ns: int):
-    from builtin_interfaces.msg import Time
-    from std_msgs.msg import Header
-
-    from labcl_ros.ros.messages import raw_image
-
+def _image_message(frame: Frame, stamp_ns: int) -> Image:
     sec, nanosec = divmod(stamp_ns, 1_000_000_000)
     return raw_image(frame.image, Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=frame.frame_id))
 
 
-def _wait_for_node(node: NodeProcess, session: Session, publisher, first) -> None:
+def _wait_for_node(node: NodeProcess, session: Session, publisher: Publisher, first: Frame) -> None:
     """Send the first frame, under a stamp of its own, until the node answers: then the model is
     loaded and the node subscribes with our publisher's (reliable) QoS."""
     deadline = time.monotonic() + NODE_START_TIMEOUT_S
@@ -325,31 +323,31 @@ def _wait_for_node(node: NodeProcess, session: Session, publisher, first) -> Non
             raise DemoError(f"labcl_node did not answer within {NODE_START_TIMEOUT_S:.0f} s (see {node.log_path})")
 
 
-def _play(node: NodeProcess, session: Session, publisher, frames, config) -> list[FrameScore | None]:
+def _play(node: NodeProcess, session: Session, publisher: Publisher, frames: list[Frame],
+          config: DetectorConfig) -> list[FrameScore | None]:
     """Publish every frame at its recorded time; score the answers as they come, in frame order."""
     start = time.monotonic()
     first_log_time = frames[0].log_time
     scores: list[FrameScore | None] = [None] * len(frames)
     printed = 0
 
-    def print_ready(final: bool) -> int:
+    def print_ready(final: bool) -> None:
         """Lines for the frames answered so far, and for earlier ones the node dropped (it only
         ever works on the newest frame, so an older frame without an answer never gets one)."""
         nonlocal printed
         with session.lock:
-            answered = [k for k, f in enumerate(frames) if session.answers.get(f.stamp_ns, Answer()).received]
+            answers = {k: session.answers.get(f.stamp_ns) for k, f in enumerate(frames)}
+            answered = [k for k, answer in answers.items() if answer is not None and answer.received]
         last = len(frames) if final else (answered[-1] + 1 if answered else 0)
         for k in range(printed, last):
-            frame = frames[k]
-            answer = session.answers.get(frame.stamp_ns)
+            frame, answer = frames[k], answers[k]
             if answer is None or answer.received is None:
-                print(f"frame {k + 1:3d}/{len(frames)}  {frame.stem}: no answer (dropped while the node was busy)")
-                scores[k] = None
+                print(f"frame {k + 1:3d}/{len(frames)}  {frame.stem}: no answer (the node keeps only the newest "
+                      "frame while busy)")
                 continue
             scores[k] = score_answer(frame, answer, session.sent[frame.stamp_ns], config)
             print(_frame_line(k, len(frames), frame.stem, scores[k]), flush=True)
         printed = max(printed, last)
-        return printed
 
     for frame in frames:
         delay = start + (frame.log_time - first_log_time) / 1e9 - time.monotonic()
@@ -374,13 +372,8 @@ def _play(node: NodeProcess, session: Session, publisher, frames, config) -> lis
 
 # Scoring -----------------------------------------------------------------------------------
 
-def score_answer(frame, answer: Answer, sent: float, config) -> FrameScore:
+def score_answer(frame: Frame, answer: Answer, sent: float, config: DetectorConfig) -> FrameScore:
     """The node's answer to `frame` against the frame's label, with the PS2.0 matching rules."""
-    from labcl_ros.data.labels import parse_label
-    from labcl_ros.evaluation.matching import EvalConfig, match_junctions, match_slots, slot_ends
-    from labcl_ros.ros.messages import cloud_points
-    from labcl_ros.structures import Junctions
-
     height, width = frame.image.shape[:2]
     points = cloud_points(answer.cloud)
     # The cloud carries pixels (u, v) and a REP 103 yaw; back to the normalised image frame.
@@ -398,10 +391,8 @@ def score_answer(frame, answer: Answer, sent: float, config) -> FrameScore:
     return FrameScore(len(predicted), len(ends), junction_matches, slot_matches, answer.received - sent)
 
 
-def _metres_to_normalised(point, config, width: int, height: int) -> tuple[float, float]:
+def _metres_to_normalised(point: Point, config: DetectorConfig, width: int, height: int) -> tuple[float, float]:
     """The inverse of geometry.pixels_to_vehicle, normalised by the image size."""
-    from labcl_ros.geometry import origin_pixel
-
     u0, v0 = origin_pixel(config.geometry, (width, height))
     u = u0 - point.y / config.geometry.metres_per_pixel
     v = v0 - point.x / config.geometry.metres_per_pixel
@@ -417,17 +408,12 @@ def _frame_line(k: int, total: int, stem: str | None, score: FrameScore) -> str:
 
 
 def _summarise(scores: list[FrameScore | None], played: int, rate: float, out: Path) -> None:
-    from labcl_ros.evaluation.matching import MatchResult
-    from labcl_ros.evaluation.metrics import operating_point
-
     answered = [s for s in scores if s is not None]
     print(f"\n{PROG}: {played} frames played at {rate:g} Hz, {len(answered)} answered, "
-          f"{played - len(answered)} dropped by the node while busy")
-    for kind in ("slots", "junctions"):
-        results = [getattr(s, f"{kind[:-1]}_matches") for s in answered]
-        pooled = operating_point(MatchResult.pool(results), 0.0) if results else None
-        if pooled is None:
-            continue
+          f"{played - len(answered)} without an answer")
+    kinds = (("slots", [s.slot_matches for s in answered]), ("junctions", [s.junction_matches for s in answered]))
+    for kind, results in kinds if answered else ():
+        pooled = operating_point(MatchResult.pool(results), 0.0)  # every published detection counts
         labelled = pooled.true_positives + pooled.false_negatives
         print(f"  {kind:9s} {pooled.true_positives} of {labelled} labelled found, "
               f"{pooled.true_positives + pooled.false_positives} predicted: precision {_ratio(pooled.precision)}, "
