@@ -189,6 +189,8 @@ class LabclNode(Node):
             try:
                 self._process(frame)
             except Exception as exc:  # noqa: BLE001 - one bad frame must never stop the node
+                if not self.context.ok():
+                    return  # Ctrl-C or SIGTERM shut the context down mid-frame: nowhere to publish it
                 self.statistics.frame_rejected("processing_error")
                 self.get_logger().error(f"frame failed: {type(exc).__name__}: {exc}",
                                         throttle_duration_sec=LOG_THROTTLE_S)
