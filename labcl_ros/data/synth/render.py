@@ -115,12 +115,14 @@ def _cells(kind: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]
     width = 0.04 if kind == "tiles" else 0.09
     du, dv = np.abs(u - np.round(u)), np.abs(v - np.round(v))
     joints = (du < width) | (dv < width * (0.5 if kind == "brick" else 1.0))
-    tone = np.sin(np.floor(u) * 12.9898 + np.floor(v) * 78.233) * 43758.5453
-    return joints, tone - np.floor(tone)
+    table = rng.random((64, 64)).astype(np.float32)  # one tone per cell, repeating every 64 cells
+    cell_u = np.floor(u).astype(np.int32) & 63
+    cell_v = np.floor(v).astype(np.int32) & 63
+    return joints, table[cell_u, cell_v]
 
 
 GROUND_COLORS = {
-    "asphalt": ((0.30, 0.30, 0.31), (0.26, 0.27, 0.30), (0.33, 0.32, 0.31)),
+    "asphalt": ((0.30, 0.31, 0.33), (0.27, 0.28, 0.30), (0.31, 0.32, 0.32)),
     "concrete": ((0.58, 0.62, 0.64), (0.55, 0.61, 0.67), (0.62, 0.64, 0.64), (0.50, 0.52, 0.53)),
     "epoxy": ((0.42, 0.52, 0.40), (0.55, 0.55, 0.52), (0.52, 0.45, 0.36), (0.38, 0.46, 0.54)),
     "tiles": ((0.50, 0.52, 0.55), (0.42, 0.46, 0.55)),
@@ -194,6 +196,25 @@ def _painted_junctions(layout: Layout) -> np.ndarray:
     return np.concatenate([row.xy for row in layout.rows])
 
 
+def _painted_segments(layout: Layout) -> np.ndarray:
+    """(S, 2, 2) every entrance line and separator as a segment."""
+    segments = []
+    for row in layout.rows:
+        segments.append([row.xy[0] - row.entrance * 1000.0, row.xy[-1] + row.entrance * 1000.0])
+        depth = SEPARATOR_LENGTH[row.kind]
+        segments.extend([p, p + sep * depth] for p, sep in zip(row.xy, row.separator))
+    return np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
+
+
+def _clear_of_lines(segments: np.ndarray, centre: np.ndarray, radius: float) -> bool:
+    """No painted segment comes within `radius` of `centre`."""
+    start, end = segments[:, 0], segments[:, 1]
+    along = end - start
+    t = np.clip(np.sum((centre - start) * along, axis=1) / np.maximum(np.sum(along**2, axis=1), 1e-9), 0, 1)
+    distance = np.linalg.norm(start + t[:, None] * along - centre, axis=1)
+    return bool(distance.min() > radius)
+
+
 def _far_from(points: np.ndarray, centre: np.ndarray, radius: float) -> bool:
     return bool(len(points) == 0 or np.min(np.linalg.norm(points - centre, axis=1)) > radius)
 
@@ -223,7 +244,7 @@ def _arrow(mask: np.ndarray, centre: np.ndarray, direction: np.ndarray, length: 
 
 
 def _distractors(mask: np.ndarray, layout: Layout, rng: np.random.Generator, width: float) -> None:
-    """Slot numbers, lane arrows and painted boxes, clear of every junction."""
+    """Slot numbers, lane arrows and painted boxes, clear of every junction and line."""
     junctions = _painted_junctions(layout)
     lane = layout.lane_direction
     angle = np.arctan2(lane[1], lane[0])
@@ -240,13 +261,13 @@ def _distractors(mask: np.ndarray, layout: Layout, rng: np.random.Generator, wid
                 if _far_from(junctions, centre, 45.0):
                     _text(mask, f"{prefix}{start + i:03d}", centre, text_angle, height)
     if rng.random() < 0.35:
-        centre = CENTRE + lane * rng.choice([-1.0, 1.0]) * rng.uniform(180, 250)
+        centre = CENTRE + lane * rng.choice([-1.0, 1.0]) * rng.uniform(205, 250)
         if _far_from(junctions, centre, 80.0):
-            _arrow(mask, centre, lane * rng.choice([-1.0, 1.0]), rng.uniform(90, 150), rng.uniform(10, 18))
+            _arrow(mask, centre, lane * rng.choice([-1.0, 1.0]), rng.uniform(80, 120), rng.uniform(10, 18))
     if rng.random() < 0.2:  # a painted diamond or box (bus stop, no-parking or drain markings)
         centre = rng.uniform(60, 540, 2)
-        if _far_from(junctions, centre, 110.0) and not _inside_ego(centre, 60.0):
-            r = rng.uniform(50, 80)
+        r = rng.uniform(60, 100)
+        if _clear_of_lines(_painted_segments(layout), centre, r * 1.5 + 15) and not _inside_ego(centre, r * 1.5):
             turn = angle + (np.pi / 4 if rng.random() < 0.5 else 0.0)
             corners = centre + r * np.stack([np.cos(turn + np.arange(4) * np.pi / 2),
                                              np.sin(turn + np.arange(4) * np.pi / 2)], axis=1)
@@ -364,7 +385,7 @@ def _draw_car(albedo: np.ndarray, hull: np.ndarray, footprint: np.ndarray, rng: 
     window = (t > rng.uniform(0.3, 0.45)) & (t < rng.uniform(0.6, 0.8))
     gloss = cv2.resize(rng.standard_normal((5, 5)).astype(np.float32), (x1 - x0, y1 - y0),
                        interpolation=cv2.INTER_CUBIC)
-    paint = color * (0.8 + 0.25 * gloss + 0.2 * np.cos(t * rng.uniform(5, 10)))[..., None]
+    paint = color * (0.85 + 0.25 * gloss + 0.15 * np.clip(1.0 - t, 0, 1))[..., None]
     glass = np.float32(0.1) + 0.15 * color * (1 + gloss[..., None])
     body = np.where(window[..., None], glass, paint)
     body *= np.clip(0.35 + 2.5 * t, 0.35, 1.0)[..., None]  # the sill and underbody are dark
@@ -407,14 +428,14 @@ def _wet(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     sky = np.array([0.55, 0.52, 0.48], np.float32) * rng.uniform(0.6, 1.1) * (1 + 0.2 * _smooth(rng, 5))
     image = image * (1 - 0.4 * puddles) + 0.4 * puddles * sky * (0.5 + 0.5 * image)
     streaks = np.zeros((SIZE, SIZE), np.uint8)
-    for _ in range(int(rng.integers(2, 7))):
+    for _ in range(int(rng.integers(1, 5))):
         angle = rng.uniform(0, 2 * np.pi)
         r0 = rng.uniform(150, 250)
         direction = np.array([np.cos(angle), np.sin(angle)])
         p, q = CENTRE + direction * r0, CENTRE + direction * (r0 + rng.uniform(150, 400))
         _line(streaks, p, q, int(rng.uniform(12, 40)))
     glow = cv2.GaussianBlur(streaks, (0, 0), 12).astype(np.float32) / 255.0
-    return image + rng.uniform(0.2, 0.5) * glow[..., None]
+    return image + rng.uniform(0.08, 0.25) * glow[..., None]
 
 
 def _camera_rays() -> tuple[np.ndarray, np.ndarray]:
@@ -468,7 +489,7 @@ def _smear(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 def _camera(image: np.ndarray, rng: np.random.Generator, night: bool) -> np.ndarray:
     """Per-camera exposure and tint (seams at the region borders), vignetting, blur, noise."""
-    gains = (rng.uniform(0.85, 1.15, (4, 1)) * rng.uniform(0.96, 1.04, (4, 3))).astype(np.float32)
+    gains = (rng.uniform(0.85, 1.15, (4, 1)) * rng.uniform(0.97, 1.03, (4, 3))).astype(np.float32)
     image = image * (REGION_ONE_HOT @ gains)
     # The mosaic is brightest near the car and falls off outward.
     image *= (1.0 - np.float32(rng.uniform(0.0, 0.5)) * RADIUS_SQ)[..., None]
@@ -529,12 +550,14 @@ def paint_scene(layout: Layout, rng: np.random.Generator) -> np.ndarray:
     if not indoor and not night and rng.random() < 0.35:
         _building_shadow(shade, rng)
     if night:
-        light = rng.uniform(0.22, 0.4) + 0.8 * _light_pools(rng, int(rng.integers(1, 4)), warm=rng.random() < 0.6)
+        light = rng.uniform(0.22, 0.4) + 0.7 * _light_pools(rng, int(rng.integers(1, 4)), warm=rng.random() < 0.6)
     elif indoor:
-        light = rng.uniform(0.45, 0.8) + 0.5 * _light_pools(rng, int(rng.integers(2, 6)), warm=False)
+        light = rng.uniform(0.5, 0.8) + 0.3 * _light_pools(rng, int(rng.integers(2, 6)), warm=False)
     else:
-        light = rng.uniform(0.75, 1.2) * (1.0 + 0.15 * _smooth(rng, 3))
-    image = albedo * shade[..., None] * light
+        light = rng.uniform(0.85, 1.15) * (1.0 + 0.12 * _smooth(rng, 3))
+    light = 1.3 * np.tanh(light / 1.3)  # the cameras' auto exposure keeps the pools from burning out
+    white_balance = (1.0 + rng.normal(0.0, 0.03, 3)).astype(np.float32)
+    image = albedo * shade[..., None] * (light * white_balance)
     if (not indoor and rng.random() < 0.15) or (indoor and kind == "epoxy" and rng.random() < 0.5):
         image = _wet(image, rng)
     image = _smear(image, rng)
