@@ -21,7 +21,7 @@ from labcl_ros.model.checkpoint import CheckpointError
 PROG = "labcl_replay"
 EPILOG = """\
 examples:
-  labcl_replay drive.mcap_dir --out detections --params config/labcl.yaml --video drive.mp4
+  labcl_replay drive_bag --out drive_detections --params config/labcl.yaml --video drive.mp4
   labcl_replay --make-bag ps2.0/testing/all --out ps2_test --rate 10 --compressed
   labcl_replay ps2_test --out ps2_test_det --pred-dir pred --labels-dir gt && labcl_eval --gt gt --pred pred
 
