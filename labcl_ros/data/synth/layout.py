@@ -44,6 +44,10 @@ MAX_LAYOUT_TRIES = 400
 # A layout whose images holds k junctions without a slot (with more than one junction) is kept
 # with probability UNPAIRED_ACCEPTANCE ** k, which brings the unpaired share to PS2.0's.
 UNPAIRED_ACCEPTANCE = 0.3
+# Some perpendicular rows paint each separator as a pair of lines this far apart (px), which
+# gives PS2.0's few close junction pairs (its closest are 40 px apart).
+PAIRED_SEPARATOR_SHARE = 0.05
+PAIRED_GAP = (42.0, 60.0)
 
 
 @dataclass
@@ -56,6 +60,7 @@ class Row:
     entrance: np.ndarray  # (2,) unit vector a -> b
     starts_here: bool  # the row begins at its first junction (an L), else the line runs on
     ends_here: bool  # the row ends at its last junction (an L)
+    is_slot: np.ndarray  # (K - 1,) bool: junctions i and i + 1 bound a slot (not a paired-line gap)
 
 
 @dataclass
@@ -113,10 +118,15 @@ def _sample_row(rng: np.random.Generator, lane: np.ndarray, side: int) -> Row:
     centre = np.array([IMAGE_SIZE / 2, IMAGE_SIZE / 2]) + side * offset * lateral
     # The entrance runs along +lane on the right side and -lane on the left, so n points outward.
     entrance = lane * side
-    count = 12
+    paired = kind == SLOT_PERPENDICULAR and rng.random() < PAIRED_SEPARATOR_SHARE
+    count = 24 if paired else 12
     # Painted rows are not perfectly regular, but every gap stays inside DMPR-PS's length rules.
     lo, hi = bins[0][0], bins[-1][1]
     gaps = np.clip(spacing + rng.normal(0.0, 1.5, count - 1), lo, hi)
+    is_slot = np.ones(count - 1, bool)
+    if paired:  # gap, slot, gap, slot, ...: junction 2i and 2i + 1 are the two lines of a pair
+        is_slot[0::2] = False
+        gaps[0::2] = rng.uniform(*PAIRED_GAP)
     t = np.concatenate([[0.0], np.cumsum(gaps)])
     t += rng.uniform(0.0, spacing) - t[count // 2]
     start = 0
@@ -124,9 +134,10 @@ def _sample_row(rng: np.random.Generator, lane: np.ndarray, side: int) -> Row:
     starts_here = rng.random() < 0.19
     ends_here = rng.random() < 0.26
     if starts_here:
-        start = int(rng.integers(2, count // 2 + 2))
+        start = int(rng.integers(2, count // 2 + 2)) & ~int(paired)  # a paired row starts with a pair
     if ends_here:
         stop = int(rng.integers(count // 2 - 1, count - 1))
+        stop += int(paired and (stop - start) % 2 == 1)  # and ends with one
     if stop - start < 2:
         starts_here = ends_here = False
         start, stop = 0, count
@@ -137,7 +148,7 @@ def _sample_row(rng: np.random.Generator, lane: np.ndarray, side: int) -> Row:
         separator = np.repeat(_rotate(normal, slant)[None], len(xy), axis=0)
     else:
         separator = np.repeat(normal[None], len(xy), axis=0)
-    return Row(kind, xy, separator, entrance, starts_here, ends_here)
+    return Row(kind, xy, separator, entrance, starts_here, ends_here, is_slot[start:stop - 1])
 
 
 def _visible(xy: np.ndarray) -> np.ndarray:
@@ -171,7 +182,7 @@ def _labels(rows: list[Row]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
         direction.append(row_direction[visible])
         shape.append(np.where(is_l, SHAPE_L, SHAPE_T)[visible])
         pair = np.stack([index[:-1], index[1:]], axis=1)
-        labelled = np.all(pair >= 0, axis=1)
+        labelled = np.all(pair >= 0, axis=1) & row.is_slot
         slots.append(pair[labelled])
         entrance_angle = np.arctan2(row.entrance[1], row.entrance[0])
         slot_angle = np.degrees(np.abs((sep_angle[:-1] - entrance_angle + np.pi) % (2 * np.pi) - np.pi))

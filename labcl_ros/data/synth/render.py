@@ -255,7 +255,7 @@ def _distractors(mask: np.ndarray, layout: Layout, rng: np.random.Generator, wid
             height = rng.uniform(16, 30)
             inward = rng.choice([-1.0, 1.0]) * rng.uniform(25, 40)
             text_angle = np.arctan2(row.entrance[1], row.entrance[0]) + (np.pi if rng.random() < 0.5 else 0.0)
-            for i, (p, q) in enumerate(zip(row.xy[:-1], row.xy[1:])):
+            for i, (p, q) in enumerate(zip(row.xy[:-1][row.is_slot], row.xy[1:][row.is_slot])):
                 normal = np.array([row.entrance[1], -row.entrance[0]])
                 centre = (p + q) / 2 + normal * inward
                 if _far_from(junctions, centre, 45.0):
@@ -332,7 +332,8 @@ def _parked_cars(albedo: np.ndarray, shade: np.ndarray, layout: Layout, rng: np.
     occupancy = rng.uniform(0.1, 0.6)
     for row in layout.rows:
         normal = np.array([row.entrance[1], -row.entrance[0]])
-        for p, q, sep in zip(row.xy[:-1], row.xy[1:], row.separator[:-1]):
+        slot = row.is_slot
+        for p, q, sep in zip(row.xy[:-1][slot], row.xy[1:][slot], row.separator[:-1][slot]):
             if rng.random() > occupancy or np.linalg.norm((p + q) / 2 - CENTRE) > 520:
                 continue
             entrance_length = np.linalg.norm(q - p)
