@@ -17,16 +17,23 @@ Speed does not depend on the weights, so random weights time the same as trained
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import logging
+import os
 import platform
+import signal
+import subprocess
 import sys
 import tempfile
+import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 
@@ -45,6 +52,8 @@ PROG = "labcl_bench"
 LOG = logging.getLogger(__name__)
 SHIPPED_ARCHITECTURE = Path("config") / "train_cpu.yaml"
 RULE_JUNCTION_COUNTS = (2, 5, 10, 20)
+# LaB-CL's reported inference time for ResNet-50 at 512 px on an RTX 4090 (the paper's table).
+PAPER_RESNET50_512_MS = 9.16
 ISSUE_TARGETS = {"node_fps": 30.0, "forward_vs_matmul_bound": 1.3, "node_added_median_ms": 2.0}
 
 
@@ -108,11 +117,9 @@ def choose_model(args: argparse.Namespace, folder: Path) -> ModelChoice:
                        f"random weights, shipped architecture from {architecture} (shipped model not found)")
 
 
-def test_image(path: str | None) -> np.ndarray:
+def bench_image(path: str | None) -> np.ndarray:
     if path is None:
         return render_scene(np.random.default_rng(0)).image
-    import cv2
-
     image = cv2.imread(path, cv2.IMREAD_COLOR)
     if image is None:
         raise BenchError(f"{path}: cannot read the image")
@@ -185,20 +192,135 @@ def message_building(detector: Detector, image: np.ndarray, runs: int, warmup: i
     return time_call(build, runs, warmup)
 
 
-def node_latency(args: argparse.Namespace, choice: ModelChoice, image: np.ndarray) -> dict[str, Any]:
+NODE_NAMESPACE = "/labcl_bench"
+NODE_START_TIMEOUT_S = 120.0
+NODE_ANSWER_TIMEOUT_S = 10.0
+
+
+def node_available() -> bool:
+    return importlib.util.find_spec("labcl_ros.tools.node") is not None
+
+
+def node_latency(choice: ModelChoice, image: np.ndarray, runs: int, warmup: int, rate_hz: float,
+                 threads: int) -> dict[str, Any]:
+    """End to end through the real `labcl_node` in its own process: a bgr8 frame published
+    (reliable, over DDS on this host) to its junctions and slots received back.
+
+    Closed loop first (the next frame goes out when the last one is answered: pure latency),
+    then open loop at `rate_hz` (camera-like: how many frames are answered, and how late).
+    Topics live under /labcl_bench, so a live node in the same ROS domain is never fed."""
+    if not node_available():
+        raise BenchError("--node is not available: the perception node (labcl_ros.tools.node) is not in this "
+                         "installation")
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Image, PointCloud2
+    from visualization_msgs.msg import MarkerArray
+
+    from labcl_ros.ros.messages import byte_array
+
+    topics = {name: f"{NODE_NAMESPACE}/{name}" for name in ("image", "junctions", "slots", "diagnostics")}
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    command = [sys.executable, "-m", "labcl_ros.tools.node", "--ros-args", "-p", f"model_path:={choice.checkpoint}",
+               "-p", "device:=cpu", "-r", f"image:={topics['image']}", "-r", f"junctions:={topics['junctions']}",
+               "-r", f"slots:={topics['slots']}", "-r", f"/diagnostics:={topics['diagnostics']}"]
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("labcl_bench", context=context)
+    answered: dict[int, list[float]] = {}
+    lock = threading.Condition()
+
+    def on_output(message: PointCloud2 | MarkerArray) -> None:
+        stamp = message.header.stamp if isinstance(message, PointCloud2) else message.markers[0].header.stamp
+        with lock:
+            answered.setdefault(stamp.sec, []).append(time.perf_counter())
+            lock.notify_all()
+
+    qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+    publisher = node.create_publisher(Image, topics["image"], QoSProfile(depth=1,
+                                                                         reliability=ReliabilityPolicy.RELIABLE))
+    node.create_subscription(PointCloud2, topics["junctions"], on_output, qos)
+    node.create_subscription(MarkerArray, topics["slots"], on_output, qos)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    height, width = image.shape[:2]
+    data = byte_array(np.ascontiguousarray(image))
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    sent: dict[int, float] = {}
+
+    def publish(index: int) -> None:
+        message = Image(height=height, width=width, encoding="bgr8", step=width * 3, data=data)
+        message.header.stamp.sec = index
+        sent[index] = time.perf_counter()
+        publisher.publish(message)
+
+    def complete(index: int) -> bool:
+        return len(answered.get(index, ())) >= 2  # junctions and slots
+
     try:
-        from labcl_ros.tools import node  # noqa: F401 - only probing whether the node exists
-    except ImportError as exc:
-        raise BenchError(f"--node is not available: the perception node (labcl_ros.tools.node) is not "
-                         f"in this checkout ({exc})") from exc
-    raise BenchError("--node is not available: the node's end-to-end benchmark is not wired up yet")
+        deadline = time.monotonic() + NODE_START_TIMEOUT_S
+        # Probe with frame 0 until the node answers: matching is only complete on both sides then.
+        while not complete(0):
+            if process.poll() is not None:
+                raise BenchError(f"labcl_node exited with {process.returncode} at start: "
+                                 f"{(process.stderr.read() or '').strip()[-500:]}")
+            if time.monotonic() > deadline:
+                raise BenchError(f"labcl_node did not answer on {topics['junctions']} within {NODE_START_TIMEOUT_S} s")
+            if publisher.get_subscription_count() > 0:
+                publish(0)
+            with lock:
+                lock.wait_for(lambda: complete(0), 1.0)
+        closed = []
+        for index in range(1, warmup + runs + 1):
+            publish(index)
+            with lock:
+                if not lock.wait_for(lambda index=index: complete(index), NODE_ANSWER_TIMEOUT_S):
+                    raise BenchError(f"labcl_node did not answer frame {index} within {NODE_ANSWER_TIMEOUT_S} s")
+            if index > warmup:
+                closed.append(max(answered[index]) - sent[index])
+        first = warmup + runs + 1
+        period = 1.0 / rate_hz
+        start = time.perf_counter()
+        for k in range(runs):
+            index = first + k
+            time.sleep(max(0.0, start + k * period - time.perf_counter()))
+            publish(index)
+        with lock:
+            lock.wait_for(lambda: complete(first + runs - 1), NODE_ANSWER_TIMEOUT_S)
+            finished = time.perf_counter()
+            open_loop = [max(answered[i]) - sent[i] for i in range(first, first + runs) if complete(i)]
+    finally:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+        executor.shutdown()
+        spinner.join(timeout=5)
+        node.destroy_node()
+        context.try_shutdown()
+    closed_timing = Timing.of(closed)
+    result: dict[str, Any] = {
+        "closed_loop_ms": closed_timing.as_dict(),
+        "closed_loop_fps": 1e3 / closed_timing.median_ms,
+        "open_loop": {"rate_hz": rate_hz, "sent": runs, "answered": len(open_loop),
+                      "answered_per_second": len(open_loop) / (finished - start),
+                      **({"latency_ms": Timing.of(open_loop).as_dict()} if open_loop else {})},
+        "image": f"{width} x {height} bgr8, reliable",
+    }
+    return result
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.threads:
         torch.set_num_threads(args.threads)
     threads = torch.get_num_threads()
-    image = test_image(args.image)
+    image = bench_image(args.image)
     with tempfile.TemporaryDirectory(prefix="labcl_bench_") as folder:
         choice = choose_model(args, Path(folder))
         detector = Detector(choice.checkpoint, device=args.device, require_device=args.device != "auto",
@@ -209,8 +331,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         example = detector.preprocess([image]).to(detector.device)
         cost = count_cost(detector.network, example)
         stages = detector_stages(detector, image, args.runs, args.warmup)
-        messages = message_building(detector, image, args.runs, args.warmup)
+        peak_mb = {"after_batch_1": peak_resident_mb()}
         fps = batch_throughput(detector, image, args.batch_sizes, max(3, args.runs // 4), args.warmup)
+        peak_mb[f"after_batch_{max(args.batch_sizes)}"] = peak_resident_mb()
+        messages = message_building(detector, image, args.runs, args.warmup)
         matmul = matmul_flops_per_second(device=detector.device)
         uses_bf16 = args.backend == "torch" and args.precision != "fp32"
         matmul_low = (matmul_flops_per_second(device=detector.device, dtype=torch.bfloat16 if args.precision == "bf16"
@@ -218,8 +342,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         bound_ms = cost.flops / (matmul_low or matmul) * 1e3
         rules = compare_rules(RULE_JUNCTION_COUNTS, config.grid_size, args.runs, args.warmup)
         ablation_rows = ablation(detector, image, args.runs, args.warmup) if args.ablation else None
-        node = node_latency(args, choice, image) if args.node else None
+        node = (node_latency(choice, image, args.runs, args.warmup, args.node_rate, threads)
+                if args.node else None)
     junctions = len(detector.detect(image).junctions)
+    if node is not None:
+        # What the node adds over converting and detecting in this process; both sides ran on the
+        # same cores, the node's in another process, so on a busy machine this is rough.
+        in_process = stages["image_conversion"].median_ms + stages["detect"].median_ms
+        node["added_over_detector_median_ms"] = node["closed_loop_ms"]["median_ms"] - in_process
+        node["targets"] = {"fps": ISSUE_TARGETS["node_fps"], "added_median_ms": ISSUE_TARGETS["node_added_median_ms"]}
     best_batch = max(fps, key=fps.get)
     report = {
         "preliminary": "timings on a shared machine; rerun on a quiet one for final figures",
@@ -243,8 +374,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "rules_vs_reference": rules,
         "ablation": ablation_rows,
         "node": node if node is not None else "not run (pass --node)",
-        "peak_resident_mb": peak_resident_mb(),
+        # ru_maxrss only grows: the first figure is the model and detection at batch 1 alone.
+        "peak_resident_mb": {**peak_mb, "end_of_benchmark": peak_resident_mb()},
     }
+    if detector.device.type == "cuda" and (config.backbone, config.input_size) == ("resnet50", 512):
+        report["paper_rtx4090_ms"] = {"paper": PAPER_RESNET50_512_MS, "detect_median_ms": stages["detect"].median_ms}
     return report
 
 
@@ -292,8 +426,27 @@ def format_report(report: dict[str, Any]) -> str:
             lines.append(f"{row['variant']:50s} {row['median_ms']:10.3f} {row['p95_ms']:10.3f} "
                          f"{row['max_abs_diff']:11.2e}")
     node = report["node"]
-    lines += ["", f"node      {node if isinstance(node, str) else json.dumps(node)}",
-              f"peak resident memory {report['peak_resident_mb']:.0f} MB"]
+    if isinstance(node, str):
+        lines += ["", f"node      {node}"]
+    else:
+        closed, open_loop = node["closed_loop_ms"], node["open_loop"]
+        lines += [
+            "",
+            f"node      {node['image']}, published to junctions and slots received:",
+            f"          closed loop {closed['median_ms']:.2f} ms median, {closed['p95_ms']:.2f} ms p95 "
+            f"({node['closed_loop_fps']:.1f} frames per second; target >= {node['targets']['fps']:.0f})",
+            f"          open loop at {open_loop['rate_hz']:.0f} Hz: {open_loop['answered']} of {open_loop['sent']} "
+            f"answered, {open_loop['answered_per_second']:.1f} per second"
+            + (f", {open_loop['latency_ms']['median_ms']:.2f} ms median" if "latency_ms" in open_loop else ""),
+            f"          added over conversion + Detector.detect here: {node['added_over_detector_median_ms']:.2f} ms "
+            f"median (target <= {node['targets']['added_median_ms']:.0f})",
+        ]
+    if "paper_rtx4090_ms" in report:
+        paper = report["paper_rtx4090_ms"]
+        lines.append(f"paper     ResNet-50 at 512 px: {paper['paper']} ms on an RTX 4090; "
+                     f"here {paper['detect_median_ms']:.2f} ms (detect)")
+    peak = ", ".join(f"{k.replace('_', ' ')} {v:.0f} MB" for k, v in report["peak_resident_mb"].items())
+    lines.append(f"peak resident memory: {peak}")
     return "\n".join(lines)
 
 
@@ -335,7 +488,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="replay batch sizes to try, comma-separated (default 1,2,4,8)")
     parser.add_argument("--image", help="BGR image file to detect on (default: a synthetic 600 x 600 scene)")
     parser.add_argument("--ablation", action="store_true", help="time each torch backend option and onnxruntime")
-    parser.add_argument("--node", action="store_true", help="also measure end to end through the real node over DDS")
+    parser.add_argument("--node", action="store_true",
+                        help="also measure end to end through the real labcl_node process over DDS on this host")
+    parser.add_argument("--node-rate", type=float, default=30.0,
+                        help="frame rate of the open-loop part of --node (default 30 Hz, the issue's target)")
     parser.add_argument("--json", help="write the figures to this JSON file")
     return parser
 

@@ -1,0 +1,22 @@
+"""`labcl_bench --node`: frames through the real labcl_node process over DDS (isolated domain)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from labcl_ros.tools import bench
+
+pytestmark = pytest.mark.skipif(not bench.node_available(), reason="labcl_ros.tools.node is not in this checkout")
+
+
+def test_node_round_trip_is_measured(tiny_checkpoint, tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert bench.main(["--model", str(tiny_checkpoint), "--node", "--runs", "3", "--warmup", "1", "--threads", "1",
+                       "--batch-sizes", "1", "--node-rate", "20", "--json", str(out)]) == 0
+    node = json.loads(out.read_text())["node"]
+    assert node["closed_loop_ms"]["runs"] == 3 and node["closed_loop_ms"]["median_ms"] > 0
+    assert node["open_loop"]["sent"] == 3 and 1 <= node["open_loop"]["answered"] <= 3
+    assert "added_over_detector_median_ms" in node
+    assert "closed loop" in capsys.readouterr().out
