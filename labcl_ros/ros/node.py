@@ -75,10 +75,14 @@ class LabclNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         for spec in PARAMETERS:
             self.declare_parameter(spec.name, spec.default, spec.descriptor())
-        self._settings = settings_from_values(self._parameter_values())
-        model_path = self._settings.model_path or None
-        # Raises CheckpointError / DeviceError at start: a node without a model must not run.
-        self.detector = Detector(model_path, self._settings.detector, self._settings.device)
+        try:
+            self._settings = settings_from_values(self._parameter_values())
+            # CheckpointError / DeviceError at start: a node without its model must not run.
+            self.detector = Detector(self._settings.model_path or None, self._settings.detector,
+                                     self._settings.device, self._settings.require_device)
+        except Exception:
+            super().destroy_node()  # no half-made node left in the graph (its parameter services)
+            raise
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 

@@ -69,8 +69,8 @@ _DETECTOR_FIELDS: dict[str, tuple[str, tuple[float, float]]] = {
                                    (0.0, 2.0)),
     "slots.parallel_min_sq": ("Smallest squared entrance length (normalised) of a parallel slot", (0.0, 2.0)),
     "slots.parallel_max_sq": ("Largest squared entrance length (normalised) of a parallel slot", (0.0, 2.0)),
-    "slots.third_point_dot": ("A third junction lies on an entrance when the direction cosine exceeds this",
-                              (-1.0, 1.0)),
+    "slots.third_point_dot": ("A pair is no slot when a third junction k lies between a and b: "
+                              "unit(k - a) . unit(b - k) above this", (-1.0, 1.0)),
     "slots.bridge_angle": ("Tolerance (rad) of a junction direction against the entrance line", (0.0, math.pi)),
     "slots.separator_angle": ("Tolerance (rad) of a junction direction against the entrance normal",
                               (0.0, math.pi)),
@@ -105,6 +105,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "labcl_light_synth.pt). Read only: restart the node to change it", read_only=True),
     ParameterSpec("device", "auto", "Inference device (cuda[:N] falls back to the CPU with a warning when "
                   "CUDA is missing). Read only", read_only=True, choices=(*DEVICE_CHOICES, "cuda:N")),
+    ParameterSpec("require_device", False, "Refuse to start when the device asked for is not available, instead "
+                  "of falling back to the CPU. Read only", read_only=True),
     ParameterSpec("compressed", False, "Subscribe to image/compressed (sensor_msgs/CompressedImage, JPEG or "
                   "PNG) instead of image (sensor_msgs/Image). Read only", read_only=True),
     ParameterSpec("qos_reliability", "auto", "Reliability of the image subscription; auto follows the image "
@@ -123,6 +125,7 @@ class NodeSettings:
 
     model_path: str = ""
     device: str = "auto"
+    require_device: bool = False
     compressed: bool = False
     qos_reliability: str = "auto"
     frame_id: str = "base_link"
@@ -158,8 +161,8 @@ def settings_from_values(values: dict[str, Any], source: str = "parameters") -> 
         detector.validate()
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from exc
-    plain = {name: merged[name] for name in ("model_path", "device", "compressed", "qos_reliability", "frame_id",
-                                             "publish_debug_image")}
+    plain = {name: merged[name] for name in ("model_path", "device", "require_device", "compressed",
+                                             "qos_reliability", "frame_id", "publish_debug_image")}
     return NodeSettings(**plain, detector=detector)
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+import torch
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -30,7 +31,7 @@ from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 from visualization_msgs.msg import Marker, MarkerArray
 
 from labcl_ros.config import DecodeConfig, DetectorConfig
-from labcl_ros.detector import Detector
+from labcl_ros.detector import Detector, DeviceError
 from labcl_ros.imaging import SUPPORTED_ENCODINGS, decode_compressed, decode_raw, encode_compressed
 from labcl_ros.model.checkpoint import CheckpointError
 from labcl_ros.ros.messages import cloud_points, junction_cloud, slot_markers
@@ -423,3 +424,18 @@ def test_missing_or_corrupt_model_stops_the_node_at_start(context, tmp_path) -> 
     corrupt.write_bytes(b"PK\x03\x04 this is not a checkpoint")
     with pytest.raises(CheckpointError, match="corrupt.pt"):
         LabclNode(context=context, parameter_overrides=[Parameter("model_path", value=str(corrupt))])
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="CUDA is present here")
+def test_cuda_missing_falls_back_or_refuses_when_required(context, tiny_checkpoint) -> None:
+    def node(**values) -> LabclNode:
+        values = {"model_path": str(tiny_checkpoint), **values}
+        return LabclNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
+
+    fallback = node(device="cuda")
+    try:
+        assert fallback.detector.device.type == "cpu"
+    finally:
+        fallback.destroy_node()
+    with pytest.raises(DeviceError, match="CUDA is not available"):
+        node(device="cuda", require_device=True)
