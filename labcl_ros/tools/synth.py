@@ -2,6 +2,7 @@
 
   labcl_synth --out DIR --count N --seed S [--test-fraction F] [--workers K]   write a dataset
   labcl_synth --stats DIR [--split training|testing]                          label statistics vs PS2.0
+  labcl_synth --sheet FILE.jpg --seed S [--count N]                           a contact sheet of images 0..N-1
 
 The dataset holds `training/*.jpg|json` and `testing/all/*.jpg|json` (600 x 600 JPEG, raw DMPR
 label JSON), so every loader of the project reads it like PS2.0. Image i depends only on
@@ -26,7 +27,9 @@ def build_parser() -> argparse.ArgumentParser:
     mode = parser.add_mutually_exclusive_group(required=True)
     mode.add_argument("--out", type=Path, help="dataset folder to write (created if missing)")
     mode.add_argument("--stats", type=Path, metavar="DIR", help="print label statistics of DIR beside PS2.0's")
-    parser.add_argument("--count", type=int, help="number of images to write (with --out)")
+    mode.add_argument("--sheet", type=Path, metavar="FILE", help="write a JPEG contact sheet of the first --count "
+                      "images of --seed (default 12), 4 per row at 300 px")
+    parser.add_argument("--count", type=int, help="number of images to write (with --out) or to show (--sheet)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--test-fraction", type=float, default=0.0,
                         help="share of images written to testing/all instead of training (default 0)")
@@ -42,6 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.stats is not None:
         return _stats(args.stats, args.split)
+    if args.sheet is not None:
+        return _sheet(args.sheet, args.seed, 12 if args.count is None else args.count)
     if args.count is None or args.count < 1:
         print(f"{PROG}: error: --out needs --count N with N >= 1", file=sys.stderr)
         return 2
@@ -64,6 +69,25 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     print(f"wrote {summary.training} training and {summary.testing} testing images "
           f"({summary.junctions} junctions, {summary.slots} slots) to {summary.out_dir}")
+    return 0
+
+
+def _sheet(path: Path, seed: int, count: int) -> int:
+    if count < 1:
+        print(f"{PROG}: error: --count must be >= 1, got {count}", file=sys.stderr)
+        return 2
+    import cv2
+
+    from labcl_ros.data.synth.generate import contact_sheet
+
+    ok, encoded = cv2.imencode(".jpg", contact_sheet(seed, count), [cv2.IMWRITE_JPEG_QUALITY, 80])
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(encoded.tobytes())
+    except OSError as exc:
+        print(f"{PROG}: error: cannot write {path}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+    print(f"wrote a contact sheet of {count} images (seed {seed}) to {path} ({path.stat().st_size // 1024} KB)")
     return 0
 
 

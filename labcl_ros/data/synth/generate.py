@@ -87,6 +87,17 @@ def generate_dataset(out_dir: Path, count: int, seed: int, test_fraction: float 
     return summary
 
 
+def contact_sheet(seed: int, count: int = 12, columns: int = 4, tile: int = 300) -> np.ndarray:
+    """Images 0 .. count - 1 of the dataset for `seed`, downscaled to `tile` px, in a grid (BGR)."""
+    if count < 1 or columns < 1 or tile < 8:
+        raise ValueError("contact sheet needs count >= 1, columns >= 1 and tile >= 8")
+    tiles = [cv2.resize(render_scene(scene_rng(seed, i)).image, (tile, tile), interpolation=cv2.INTER_AREA)
+             for i in range(count)]
+    rows = -(-count // columns)
+    tiles += [np.zeros_like(tiles[0])] * (rows * columns - count)
+    return np.vstack([np.hstack(tiles[r * columns:(r + 1) * columns]) for r in range(rows)])
+
+
 def _add(summary: SynthSummary, result: tuple[bool, int, int]) -> None:
     testing, junctions, slots = result
     if testing:

@@ -124,8 +124,8 @@ def _cells(kind: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]
 GROUND_COLORS = {
     "asphalt": ((0.30, 0.31, 0.33), (0.27, 0.28, 0.30), (0.31, 0.32, 0.32)),
     "concrete": ((0.58, 0.62, 0.64), (0.55, 0.61, 0.67), (0.62, 0.64, 0.64), (0.50, 0.52, 0.53)),
-    "epoxy": ((0.42, 0.52, 0.40), (0.55, 0.55, 0.52), (0.52, 0.45, 0.36), (0.38, 0.46, 0.54)),
-    "tiles": ((0.50, 0.52, 0.55), (0.42, 0.46, 0.55)),
+    "epoxy": ((0.44, 0.52, 0.42), (0.55, 0.55, 0.52), (0.50, 0.47, 0.44), (0.38, 0.46, 0.54)),
+    "tiles": ((0.50, 0.52, 0.55), (0.46, 0.49, 0.53)),
     "brick": ((0.30, 0.36, 0.52), (0.45, 0.47, 0.50), (0.35, 0.42, 0.50)),
     "grass": ((0.20, 0.42, 0.33), (0.22, 0.40, 0.40)),
     "kerb": ((0.55, 0.57, 0.58), (0.45, 0.47, 0.48)),
@@ -492,6 +492,9 @@ def _camera(image: np.ndarray, rng: np.random.Generator, night: bool) -> np.ndar
     """Per-camera exposure and tint (seams at the region borders), vignetting, blur, noise."""
     gains = (rng.uniform(0.85, 1.15, (4, 1)) * rng.uniform(0.97, 1.03, (4, 3))).astype(np.float32)
     image = image * (REGION_ONE_HOT @ gains)
+    # Around-view cameras give washed-out colour.
+    grey = image.mean(axis=2, keepdims=True)
+    image = grey + np.float32(rng.uniform(0.55, 0.9)) * (image - grey)
     # The mosaic is brightest near the car and falls off outward.
     image *= (1.0 - np.float32(rng.uniform(0.0, 0.5)) * RADIUS_SQ)[..., None]
     image = cv2.GaussianBlur(image, (0, 0), rng.uniform(0.3, 1.0))
