@@ -109,6 +109,19 @@ def test_shortened_demo_against_the_node(tmp_path: Path, eager_checkpoint: Path)
     assert (foreign / "thesis.tex").read_text() == "mine"
 
 
+def test_a_node_that_cannot_start_is_one_clear_error(tmp_path: Path, eager_checkpoint: Path) -> None:
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(eager_checkpoint.read_bytes()[:1000])
+    result = subprocess.run([sys.executable, "-m", "labcl_ros.tools.demo", "--frames", "1", "--out",
+                             str(tmp_path / "demo"), "--model", str(corrupt)],
+                            capture_output=True, text=True, timeout=300,
+                            env=dict(os.environ, PYTHONPATH=str(REPO_ROOT)))
+    assert result.returncode == 1
+    assert "labcl_node exited with code 1" in result.stderr and "truncated or not a checkpoint" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert not (tmp_path / "demo" / "output_bag").exists()
+
+
 def test_missing_model_is_one_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     assert main(["--out", str(tmp_path / "demo"), "--model", str(tmp_path / "none.pt")]) == 1
     err = capsys.readouterr().err
