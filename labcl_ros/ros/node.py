@@ -26,7 +26,7 @@ from labcl_ros.detector import Detector
 from labcl_ros.imaging import ImageDecodeError, decode_compressed, decode_raw
 from labcl_ros.ros.diagnostics import FrameStatistics, diagnostic_array
 from labcl_ros.ros.messages import debug_image, junction_cloud, slot_markers
-from labcl_ros.ros.parameters import NODE_NAME, PARAMETERS, NodeSettings, settings_from_values
+from labcl_ros.ros.parameters import NODE_NAME, PARAMETERS, PARAMETERS_BY_NAME, NodeSettings, settings_from_values
 
 DIAGNOSTICS_PERIOD_S = 1.0
 QOS_CHECK_PERIOD_S = 0.5
@@ -87,6 +87,7 @@ class LabclNode(Node):
         self.add_post_set_parameters_callback(self._apply_parameters)
 
         self.statistics = FrameStatistics()
+        self._frames = LatestFrame()
         self._message_type = CompressedImage if self._settings.compressed else Image
         self._topic = self._input_topic()
         self._subscription = None
@@ -100,7 +101,6 @@ class LabclNode(Node):
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.create_timer(QOS_CHECK_PERIOD_S, self._follow_publisher_reliability)
 
-        self._frames = LatestFrame()
         self._worker = threading.Thread(target=self._work, name="labcl_inference", daemon=True)
         self._worker.start()
         self.get_logger().info(
@@ -116,7 +116,8 @@ class LabclNode(Node):
     def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Refuse a change that makes the configuration invalid (ranges and types are already
         checked by the descriptors; this adds what spans fields, such as min <= max)."""
-        values = self._parameter_values() | {p.name: p.value for p in parameters}
+        ours = {p.name: p.value for p in parameters if p.name in PARAMETERS_BY_NAME}  # not use_sim_time
+        values = self._parameter_values() | ours
         try:
             settings_from_values(values)
         except ConfigError as exc:

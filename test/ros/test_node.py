@@ -360,6 +360,10 @@ def test_run_time_parameters_applied_and_refused(harness_factory, reference) -> 
         assert harness.node.get_parameter(name).value == before
     assert harness.node.settings.detector.slots.parallel_min_sq == DetectorConfig().slots.parallel_min_sq
 
+    # rclpy's own parameter stays settable.
+    (result,) = _set(client, use_sim_time=False)
+    assert result.successful, result.reason
+
     # Geometry is tunable too, and the debug image can be switched on.
     assert all(r.successful for r in _set(client, **{"geometry.metres_per_pixel": 0.02,
                                                      "publish_debug_image": True}))
