@@ -1,9 +1,10 @@
 """Inference backends for the `Detector`'s forward pass: torch (the default) and ONNX Runtime.
 
 A backend takes the uint8 RGB NCHW batch that `Detector.preprocess` makes and returns the
-packed float32 (B, 6, G, G) map of `LaBCLNet.predict` as numpy. What each CPU option buys was
-measured with `labcl_bench --ablation` (README); options that did not help are not offered
-(TorchScript freezing, torch.compile: no gain on the light model, 30 s of compilation).
+packed float32 (B, 6, G, G) map of `LaBCLNet.predict` as numpy. What each CPU option buys is
+measured by `labcl_bench --ablation`. Left out after measuring: torch.compile (no gain on the
+light model, 30 s of compilation at start) and TorchScript freeze + optimize_for_inference
+(within 10 % of fused BN + channels_last, and TorchScript is deprecated in torch 2.13).
 """
 
 from __future__ import annotations

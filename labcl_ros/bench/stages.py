@@ -20,7 +20,7 @@ from labcl_ros.bench.reference_rules import decode_junctions_reference, infer_sl
 from labcl_ros.config import DecodeConfig, DetectorConfig, SlotConfig
 from labcl_ros.decoding import decode_junctions
 from labcl_ros.detector import Detector
-from labcl_ros.imaging import decode_raw
+from labcl_ros.imaging import decode_raw, encode_raw
 from labcl_ros.model.network import PRED_COS, PRED_SCORE, PRED_SHAPE, PRED_SIN, PRED_X, PRED_Y
 from labcl_ros.slots import infer_slots
 from labcl_ros.structures import SHAPE_L, SHAPE_T, Junctions
@@ -64,21 +64,23 @@ class RawImage:
     is_bigendian: bool = False
 
     @classmethod
-    def from_bgr(cls, image: np.ndarray) -> RawImage:
+    def from_bgr(cls, image: np.ndarray, encoding: str = "bgr8") -> RawImage:
         height, width = image.shape[:2]
+        step, payload = encode_raw(image, encoding)
         data = array.array("B")
-        data.frombytes(np.ascontiguousarray(image).tobytes())
-        return cls("bgr8", height, width, width * 3, data)
+        data.frombytes(payload)
+        return cls(encoding, height, width, step, data)
 
     def decode(self) -> np.ndarray:
         return decode_raw(self.encoding, self.height, self.width, self.step, self.data, self.is_bigendian)
 
 
-def detector_stages(detector: Detector, image: np.ndarray, runs: int, warmup: int) -> dict[str, Timing]:
-    """Image conversion, preprocessing, forward, decoding, slot inference and the whole
-    `Detector.detect`, each on the same BGR image."""
+def detector_stages(detector: Detector, image: np.ndarray, runs: int, warmup: int,
+                    encoding: str = "bgr8") -> dict[str, Timing]:
+    """Image conversion (a sensor_msgs/Image buffer in `encoding` to BGR), preprocessing,
+    forward, decoding, slot inference and the whole `Detector.detect`, on the same image."""
     config: DetectorConfig = detector.config
-    raw = RawImage.from_bgr(image)
+    raw = RawImage.from_bgr(image, encoding)
     batch = detector.preprocess([image])
     prediction = detector.forward(batch)[0]
     junctions = decode_junctions(prediction, config.decode)

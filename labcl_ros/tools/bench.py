@@ -41,10 +41,11 @@ import labcl_ros
 from labcl_ros.backends import BACKENDS, PRECISIONS, BackendUnavailableError, OnnxBackend, TorchBackend, TorchOptions
 from labcl_ros.bench.flops import count_cost
 from labcl_ros.bench.hardware import cpu_name, cpu_supports_bf16, matmul_flops_per_second, peak_resident_mb
-from labcl_ros.bench.stages import Timing, batch_throughput, compare_rules, detector_stages, time_call
+from labcl_ros.bench.stages import RawImage, Timing, batch_throughput, compare_rules, detector_stages, time_call
 from labcl_ros.config import ConfigError, from_dict, load_yaml
 from labcl_ros.data.synth import render_scene
 from labcl_ros.detector import Detector, DeviceError, default_model_path
+from labcl_ros.imaging import SUPPORTED_ENCODINGS
 from labcl_ros.model.checkpoint import CheckpointError, save_checkpoint
 from labcl_ros.model.network import LaBCLNet, ModelConfig
 
@@ -201,9 +202,9 @@ def node_available() -> bool:
     return importlib.util.find_spec("labcl_ros.tools.node") is not None
 
 
-def node_latency(choice: ModelChoice, image: np.ndarray, runs: int, warmup: int, rate_hz: float,
+def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, runs: int, warmup: int, rate_hz: float,
                  threads: int) -> dict[str, Any]:
-    """End to end through the real `labcl_node` in its own process: a bgr8 frame published
+    """End to end through the real `labcl_node` in its own process: a frame published
     (reliable, over DDS on this host) to its junctions and slots received back.
 
     Closed loop first (the next frame goes out when the last one is answered: pure latency),
@@ -217,8 +218,6 @@ def node_latency(choice: ModelChoice, image: np.ndarray, runs: int, warmup: int,
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image, PointCloud2
     from visualization_msgs.msg import MarkerArray
-
-    from labcl_ros.ros.messages import byte_array
 
     topics = {name: f"{NODE_NAMESPACE}/{name}" for name in ("image", "junctions", "slots", "diagnostics")}
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
@@ -247,13 +246,12 @@ def node_latency(choice: ModelChoice, image: np.ndarray, runs: int, warmup: int,
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
-    height, width = image.shape[:2]
-    data = byte_array(np.ascontiguousarray(image))
+    raw = RawImage.from_bgr(image, encoding)
     process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     sent: dict[int, float] = {}
 
     def publish(index: int) -> None:
-        message = Image(height=height, width=width, encoding="bgr8", step=width * 3, data=data)
+        message = Image(height=raw.height, width=raw.width, encoding=raw.encoding, step=raw.step, data=raw.data)
         message.header.stamp.sec = index
         sent[index] = time.perf_counter()
         publisher.publish(message)
@@ -311,7 +309,7 @@ def node_latency(choice: ModelChoice, image: np.ndarray, runs: int, warmup: int,
         "open_loop": {"rate_hz": rate_hz, "sent": runs, "answered": len(open_loop),
                       "answered_per_second": len(open_loop) / (finished - start),
                       **({"latency_ms": Timing.of(open_loop).as_dict()} if open_loop else {})},
-        "image": f"{width} x {height} bgr8, reliable",
+        "image": f"{raw.width} x {raw.height} {raw.encoding}, reliable",
     }
     return result
 
@@ -330,7 +328,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         config = detector.model_config
         example = detector.preprocess([image]).to(detector.device)
         cost = count_cost(detector.network, example)
-        stages = detector_stages(detector, image, args.runs, args.warmup)
+        stages = detector_stages(detector, image, args.runs, args.warmup, args.encoding)
         peak_mb = {"after_batch_1": peak_resident_mb()}
         fps = batch_throughput(detector, image, args.batch_sizes, max(3, args.runs // 4), args.warmup)
         peak_mb[f"after_batch_{max(args.batch_sizes)}"] = peak_resident_mb()
@@ -342,7 +340,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         bound_ms = cost.flops / (matmul_low or matmul) * 1e3
         rules = compare_rules(RULE_JUNCTION_COUNTS, config.grid_size, args.runs, args.warmup)
         ablation_rows = ablation(detector, image, args.runs, args.warmup) if args.ablation else None
-        node = (node_latency(choice, image, args.runs, args.warmup, args.node_rate, threads)
+        node = (node_latency(choice, image, args.encoding, args.runs, args.warmup, args.node_rate, threads)
                 if args.node else None)
     junctions = len(detector.detect(image).junctions)
     if node is not None:
@@ -362,7 +360,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                     "device": str(detector.device), "threads": threads, "cpu_bf16": cpu_supports_bf16(),
                     "matmul_gflops_fp32": matmul / 1e9,
                     **({f"matmul_gflops_{args.precision}": matmul_low / 1e9} if matmul_low else {})},
-        "image": {"size": [image.shape[1], image.shape[0]], "source": args.image or "synthetic scene (seed 0)",
+        "image": {"size": [image.shape[1], image.shape[0]], "encoding": args.encoding,
+                  "source": args.image or "synthetic scene (seed 0)",
                   "junctions_found": junctions},
         "stages_ms": {name: timing.as_dict() for name, timing in stages.items()},
         "message_building_ms": messages.as_dict() if isinstance(messages, Timing) else messages,
@@ -392,7 +391,8 @@ def format_report(report: dict[str, Any]) -> str:
         f"backend   {', '.join(f'{k}={v}' for k, v in report['backend'].items())}",
         f"machine   {machine['cpu']}, {machine['threads']} threads, {machine['device']}, "
         f"matmul {machine['matmul_gflops_fp32']:.1f} GFLOP/s fp32, bf16 on the CPU: {machine['cpu_bf16']}",
-        f"image     {report['image']['size'][0]} x {report['image']['size'][1]} {report['image']['source']}, "
+        f"image     {report['image']['size'][0]} x {report['image']['size'][1]} {report['image']['encoding']} "
+        f"{report['image']['source']}, "
         f"{report['image']['junctions_found']} junctions found",
         "",
         f"{'stage':28s} {'median ms':>10s} {'p95 ms':>10s}",
@@ -486,6 +486,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--warmup", type=int, default=10, help="untimed runs first (default 10)")
     parser.add_argument("--batch-sizes", type=_batch_sizes, default=[1, 2, 4, 8],
                         help="replay batch sizes to try, comma-separated (default 1,2,4,8)")
+    parser.add_argument("--encoding", choices=SUPPORTED_ENCODINGS, default="bgr8",
+                        help="sensor_msgs/Image encoding the frames arrive in (default bgr8)")
     parser.add_argument("--image", help="BGR image file to detect on (default: a synthetic 600 x 600 scene)")
     parser.add_argument("--ablation", action="store_true", help="time each torch backend option and onnxruntime")
     parser.add_argument("--node", action="store_true",

@@ -27,6 +27,9 @@ def test_raw_image_round_trips_through_decode_raw():
     raw = RawImage.from_bgr(image)
     assert (raw.encoding, raw.height, raw.width, raw.step) == ("bgr8", 6, 5, 15)
     np.testing.assert_array_equal(raw.decode(), image)
+    rgb = RawImage.from_bgr(image, "rgb8")
+    np.testing.assert_array_equal(np.frombuffer(rgb.data, np.uint8).reshape(6, 5, 3), image[..., ::-1])
+    np.testing.assert_array_equal(rgb.decode(), image)
 
 
 def test_detector_stages_and_batches(tiny_checkpoint):
