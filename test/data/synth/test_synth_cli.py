@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import pytest
 
 from labcl_ros.data.dataset import find_samples
@@ -39,3 +40,11 @@ def test_bad_input_gives_one_message_and_a_nonzero_exit(tmp_path: Path, capsys: 
     assert main([a.format(tmp=tmp_path) for a in argv]) != 0
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
+
+
+def test_contact_sheet(tmp_path: Path) -> None:
+    sheet = tmp_path / "docs" / "sheet.jpg"
+    assert main(["--sheet", str(sheet), "--seed", "1", "--count", "2"]) == 0
+    image = cv2.imread(str(sheet))
+    assert image.shape == (300, 1200, 3)  # 4 columns of 300 px, the unused two black
+    assert image[:, :600].std() > 10 and image[:, 600:].max() < 40
