@@ -1,0 +1,46 @@
+# The model we ship (labcl_light_synth.pt): the paper's losses and schedule on a light backbone
+# at 256 px, G 16, sized to train on two CPU cores in about an hour on synthetic data.
+#   labcl_synth --out data/synth --count 1500 --seed 1 --test-fraction 0.1
+#   labcl_train --config config/train_cpu.yaml --data data/synth --out runs/cpu
+model:
+  backbone: light
+  input_size: 256
+  output_stride: 16          # 256 / 16 = G 16, as in the paper
+  feature_channels: 128
+  projector_hidden: 256
+  projector_out: 128
+  prototype_hidden: 256
+backbone_weights: null
+epochs: 20
+batch_size: 8
+lr: 1.0e-3
+lr_decay_at: [0.8, 0.9]
+lr_decay_factor: 0.1
+seed: 0
+workers: 0
+device: cpu
+amp: false
+cache_images: true
+cache_scale: 1.25
+max_images: null
+max_val_images: 120
+loss:
+  temperature: 0.1
+  weights: {cl_sh: 1.0, cl_id: 1.0, a_id: 10.0, lc_sh: 1.0, lc_id: 100.0, reg: 1.0}
+  contrastive: true
+  hard_negatives: true
+  further_attraction: true
+  hard_negative_fraction: 0.02
+  bank_size: 256
+  background_anchors: null   # 8 x 2 x 256 = 4,096 cells: every cell fits
+augment:
+  rotation_deg: 180.0
+  crop_scale: [0.7, 1.0]
+  crop_ratio: [0.8, 1.25]
+  blur_prob: 0.3
+  blur_sigma: [0.1, 1.5]
+  erase_prob: 0.25
+  erase_area: [0.02, 0.1]
+  brightness: 0.3
+  contrast: 0.3
+  saturation: 0.3

@@ -1,0 +1,123 @@
+"""`labcl_train`: LaB-CL training, its ablation, and the embedding plot.
+
+  labcl_train --config config/train_cpu.yaml --data DIR --out DIR [--resume DIR/last.pt] [overrides]
+  labcl_train --ablation --config FILE --data DIR --out DIR [overrides]     the five rows of Table 2
+  labcl_train --plot-embeddings CHECKPOINT --data DIR --out fig.png         the paper's Figure 7
+
+DIR is a PS2.0-style dataset (training/ and testing/all/); without a testing split a seeded
+tenth of the training images is held out for validation. The output folder receives last.pt,
+best.pt (by slot F1, or junction F1 when the data has no slots), log.csv and curves.png.
+Ctrl-C finishes the current step, writes last.pt and exits; --resume continues exactly.
+Multi-GPU or multi-machine: torchrun --nproc-per-node N -m labcl_ros.tools.train --config ...
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+import torch
+
+from labcl_ros.config import ConfigError
+from labcl_ros.data.labels import LabelError
+from labcl_ros.model.checkpoint import CheckpointError
+from labcl_ros.training.config import TrainConfig, load_train_config
+
+PROG = "labcl_train"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="\n\n".join(__doc__.split("\n\n")[1:]))
+    parser.add_argument("--config", type=Path, help="training config YAML (config/train_cpu.yaml, train_ps2.yaml)")
+    parser.add_argument("--data", type=Path, required=True, help="dataset folder (PS2.0 layout)")
+    parser.add_argument("--out", type=Path, required=True,
+                        help="output folder (training, ablation) or PNG file (--plot-embeddings)")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--resume", type=Path, metavar="CHECKPOINT", help="continue a run from its last.pt")
+    mode.add_argument("--ablation", action="store_true",
+                      help="train the five rows of the paper's Table 2 in OUT/<row>/ and print the table")
+    mode.add_argument("--plot-embeddings", type=Path, metavar="CHECKPOINT",
+                      help="plot shape- and id-space features with their prototypes (PCA) to OUT")
+    overrides = parser.add_argument_group("overrides of the config file")
+    overrides.add_argument("--epochs", type=int)
+    overrides.add_argument("--max-images", type=int, help="use the first N training images")
+    overrides.add_argument("--max-val-images", type=int, help="validate on the first N images")
+    overrides.add_argument("--batch-size", type=int, help="images per step and process")
+    overrides.add_argument("--device", help="auto, cpu, cuda or cuda:N")
+    overrides.add_argument("--seed", type=int)
+    overrides.add_argument("--workers", type=int, help="data loader worker processes")
+    overrides.add_argument("--background-anchors", type=int, help="sample this many background anchors per step")
+    switches = parser.add_argument_group("ablation switches")
+    switches.add_argument("--baseline", action="store_true", help="no contrastive part at all (one view)")
+    switches.add_argument("--no-hard-negatives", action="store_true", help="leave the hard-negative bank M_B out")
+    switches.add_argument("--no-attraction", action="store_true", help="leave the further attraction L_A_id out")
+    parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's choice)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def apply_overrides(config: TrainConfig, args: argparse.Namespace) -> TrainConfig:
+    plain = {"epochs": args.epochs, "max_images": args.max_images, "max_val_images": args.max_val_images,
+             "batch_size": args.batch_size, "device": args.device, "seed": args.seed, "workers": args.workers}
+    config = dataclasses.replace(config, **{k: v for k, v in plain.items() if v is not None})
+    loss = config.loss
+    if args.background_anchors is not None:
+        loss = dataclasses.replace(loss, background_anchors=args.background_anchors)
+    if args.baseline:
+        loss = dataclasses.replace(loss, contrastive=False, hard_negatives=False, further_attraction=False)
+    if args.no_hard_negatives:
+        loss = dataclasses.replace(loss, hard_negatives=False)
+    if args.no_attraction:
+        loss = dataclasses.replace(loss, further_attraction=False)
+    config = dataclasses.replace(config, loss=loss)
+    try:
+        config.validate()
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+    return config
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.threads is not None:
+        if args.threads < 1:
+            parser.error("--threads must be >= 1")
+        torch.set_num_threads(args.threads)
+    try:
+        if args.plot_embeddings is not None:
+            from labcl_ros.training.embedding_plot import plot_embeddings
+
+            summary = plot_embeddings(args.plot_embeddings, args.data, args.out,
+                                      device=args.device or "auto", max_images=args.max_images)
+            print(summary)
+            return 0
+        if args.config is None:
+            parser.error("--config is required for training and --ablation")
+        if not args.data.is_dir():
+            raise FileNotFoundError(f"{args.data}: dataset folder not found")
+        config = apply_overrides(load_train_config(args.config), args)
+        if args.ablation:
+            from labcl_ros.training.ablation import run_ablation
+
+            print(run_ablation(config, args.data, args.out, progress=not args.no_progress))
+            return 0
+        from labcl_ros.training.trainer import Trainer
+
+        trainer = Trainer(config, args.data, args.out, resume=args.resume, progress=not args.no_progress)
+        status = trainer.fit()
+        return 130 if status == "interrupted" else 0
+    except (ConfigError, CheckpointError, LabelError, FileNotFoundError, ValueError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: aborted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,105 @@
+"""Random views of a labelled image: rotation and resized crop as one affine warp with the
+labels carried along, then colour jitter, Gaussian blur and random erasing.
+
+Geometry is worked out in continuous pixel coordinates (pixel i spans [i, i + 1), so a label at
+normalised x lies at u = x * width, see `geometry`); cv2 samples at pixel centres, hence the
+half-pixel shifts. Junctions that leave the view are dropped.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from labcl_ros.structures import Junctions
+from labcl_ros.training.config import AugmentConfig
+
+# BT.601 luma weights for RGB, as torchvision's colour jitter uses them.
+_LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+
+
+def view_affine(source_size: tuple[int, int], out_size: int, angle: float, crop: tuple[float, float, float, float]
+                ) -> np.ndarray:
+    """2 x 3 map of continuous pixel coordinates from the source image to the view.
+
+    The source is rotated by `angle` (radians, counter-clockwise on screen) about its centre, then
+    the crop (x0, y0, width, height, in source pixels of the rotated frame) is scaled to the view."""
+    width, height = source_size
+    centre = np.array([width / 2.0, height / 2.0])
+    cos, sin = math.cos(angle), math.sin(angle)
+    # Image y points down, so a counter-clockwise turn on screen is [[c, s], [-s, c]].
+    rotation = np.array([[cos, sin], [-sin, cos]])
+    x0, y0, crop_w, crop_h = crop
+    scale = np.diag([out_size / crop_w, out_size / crop_h])
+    linear = scale @ rotation
+    shift = scale @ (centre - rotation @ centre - np.array([x0, y0]))
+    return np.concatenate([linear, shift[:, None]], axis=1)
+
+
+def warp_image(image: np.ndarray, affine: np.ndarray, out_size: int) -> np.ndarray:
+    """Apply a continuous-coordinate affine with cv2 (pixel-centre convention)."""
+    linear, shift = affine[:, :2], affine[:, 2]
+    centre_shift = linear @ np.array([0.5, 0.5]) + shift - 0.5
+    matrix = np.concatenate([linear, centre_shift[:, None]], axis=1)
+    return cv2.warpAffine(image, matrix, (out_size, out_size), flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
+
+
+def warp_junctions(junctions: Junctions, affine: np.ndarray, source_size: tuple[int, int],
+                   out_size: int) -> Junctions:
+    """Junctions (normalised in the source) moved into the view; those outside it are dropped."""
+    width, height = source_size
+    linear, shift = affine[:, :2], affine[:, 2]
+    points = np.stack([junctions.x * width, junctions.y * height], axis=0)
+    u, v = linear @ points + shift[:, None]
+    # Directions live in normalised space: to pixels, through the linear part, back.
+    vectors = linear @ np.stack([np.cos(junctions.direction) * width, np.sin(junctions.direction) * height])
+    x, y = u / out_size, v / out_size
+    moved = Junctions(x, y, np.arctan2(vectors[1], vectors[0]), junctions.shape, junctions.score)
+    inside = (x >= 0) & (x < 1) & (y >= 0) & (y < 1)
+    return moved.select(np.nonzero(inside)[0])
+
+
+def random_crop(rng: np.random.Generator, size: tuple[int, int], config: AugmentConfig
+                ) -> tuple[float, float, float, float]:
+    width, height = size
+    area = rng.uniform(*config.crop_scale) * width * height
+    ratio = math.exp(rng.uniform(math.log(config.crop_ratio[0]), math.log(config.crop_ratio[1])))
+    crop_w = min(width, math.sqrt(area * ratio))
+    crop_h = min(height, math.sqrt(area / ratio))
+    return rng.uniform(0, width - crop_w), rng.uniform(0, height - crop_h), crop_w, crop_h
+
+
+def photometric(image: np.ndarray, rng: np.random.Generator, config: AugmentConfig) -> np.ndarray:
+    """Colour jitter, then blur and erasing, each with its probability; RGB uint8 in and out."""
+    x = image.astype(np.float32)
+    x *= rng.uniform(1 - config.brightness, 1 + config.brightness)
+    gray = x @ _LUMA
+    x = (x - gray.mean()) * rng.uniform(1 - config.contrast, 1 + config.contrast) + gray.mean()
+    gray = (x @ _LUMA)[..., None]
+    x = gray + (x - gray) * rng.uniform(1 - config.saturation, 1 + config.saturation)
+    out = np.clip(x, 0, 255).astype(np.uint8)
+    if rng.random() < config.blur_prob:
+        out = cv2.GaussianBlur(out, (0, 0), rng.uniform(*config.blur_sigma))
+    if rng.random() < config.erase_prob:
+        height, width = out.shape[:2]
+        area = rng.uniform(*config.erase_area) * width * height
+        aspect = math.exp(rng.uniform(math.log(0.3), math.log(1 / 0.3)))
+        erase_w = int(min(width, round(math.sqrt(area * aspect))))
+        erase_h = int(min(height, round(math.sqrt(area / aspect))))
+        top = int(rng.integers(0, height - erase_h + 1))
+        left = int(rng.integers(0, width - erase_w + 1))
+        out[top:top + erase_h, left:left + erase_w] = rng.integers(0, 256, (erase_h, erase_w, 3), dtype=np.uint8)
+    return out
+
+
+def random_view(image_rgb: np.ndarray, junctions: Junctions, out_size: int, rng: np.random.Generator,
+                config: AugmentConfig) -> tuple[np.ndarray, Junctions]:
+    """One augmented view (out_size x out_size RGB uint8) and its junctions."""
+    source_size = (image_rgb.shape[1], image_rgb.shape[0])
+    angle = math.radians(rng.uniform(-config.rotation_deg, config.rotation_deg))
+    affine = view_affine(source_size, out_size, angle, random_crop(rng, source_size, config))
+    view = warp_image(image_rgb, affine, out_size)
+    return photometric(view, rng, config), warp_junctions(junctions, affine, source_size, out_size)

@@ -1,0 +1,156 @@
+"""Typed training configuration: the model, the augmentations, the losses and the schedule.
+
+`config/train_ps2.yaml` is the paper's recipe and `config/train_cpu.yaml` the model we ship;
+both are loaded strictly (unknown keys and wrong types are errors naming the key).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from labcl_ros.config import ConfigError, from_dict, load_yaml
+from labcl_ros.model.network import ModelConfig
+
+
+@dataclass
+class AugmentConfig:
+    """Random view of an image: one affine warp (rotation + resized crop), then photometry."""
+
+    rotation_deg: float = 180.0  # uniform in [-rotation_deg, rotation_deg]
+    crop_scale: list[float] = field(default_factory=lambda: [0.7, 1.0])  # crop area / image area
+    crop_ratio: list[float] = field(default_factory=lambda: [0.8, 1.25])  # crop width / height
+    blur_prob: float = 0.3
+    blur_sigma: list[float] = field(default_factory=lambda: [0.1, 1.5])  # pixels of the view
+    erase_prob: float = 0.25
+    erase_area: list[float] = field(default_factory=lambda: [0.02, 0.1])
+    brightness: float = 0.3  # factors uniform in [1 - b, 1 + b]
+    contrast: float = 0.3
+    saturation: float = 0.3
+
+    def validate(self) -> None:
+        _check_pair("crop_scale", self.crop_scale, 0.05, 1.0)
+        _check_pair("crop_ratio", self.crop_ratio, 0.1, 10.0)
+        _check_pair("blur_sigma", self.blur_sigma, 0.0, 20.0)
+        _check_pair("erase_area", self.erase_area, 0.0, 1.0)
+        for name in ("blur_prob", "erase_prob", "brightness", "contrast", "saturation"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ConfigError(f"augment.{name} = {value} is outside [0, 1]")
+        if not 0.0 <= self.rotation_deg <= 180.0:
+            raise ConfigError(f"augment.rotation_deg = {self.rotation_deg} is outside [0, 180]")
+
+
+@dataclass
+class LossWeights:
+    cl_sh: float = 1.0
+    cl_id: float = 1.0
+    a_id: float = 10.0
+    lc_sh: float = 1.0
+    lc_id: float = 100.0
+    reg: float = 1.0
+
+
+@dataclass
+class LossConfig:
+    weights: LossWeights = field(default_factory=LossWeights)
+    temperature: float = 0.1
+    # The paper's ablation switches. Hard negatives and attraction act only with `contrastive`;
+    # contrastive off is the baseline: one view, detection losses only.
+    contrastive: bool = True
+    hard_negatives: bool = True
+    further_attraction: bool = True
+    hard_negative_fraction: float = 0.02  # of the minibatch's background cells, into M_B
+    bank_size: int = 256  # entries of M_J and of M_B
+    # None contrasts every cell (the paper); a number samples that many background anchors per
+    # minibatch (all junction cells are kept) when the similarity matrix does not fit.
+    background_anchors: int | None = None
+
+    def validate(self) -> None:
+        if not self.temperature > 0:
+            raise ConfigError(f"loss.temperature must be positive, got {self.temperature}")
+        if not 0.0 <= self.hard_negative_fraction <= 1.0:
+            raise ConfigError(f"loss.hard_negative_fraction = {self.hard_negative_fraction} is outside [0, 1]")
+        if self.bank_size < 0:
+            raise ConfigError(f"loss.bank_size must be >= 0, got {self.bank_size}")
+        if self.background_anchors is not None and self.background_anchors < 1:
+            raise ConfigError(f"loss.background_anchors must be >= 1 or null, got {self.background_anchors}")
+        for name, value in dataclasses.asdict(self.weights).items():
+            if value < 0:
+                raise ConfigError(f"loss.weights.{name} must be >= 0, got {value}")
+
+
+@dataclass
+class TrainConfig:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    backbone_weights: str | None = None  # a torchvision ResNet state dict file, or none
+    epochs: int = 1000
+    batch_size: int = 24  # per process
+    lr: float = 1e-3
+    # Learning rate x 0.1 at these fractions of the epochs (the paper: 800 and 900 of 1000).
+    lr_decay_at: list[float] = field(default_factory=lambda: [0.8, 0.9])
+    lr_decay_factor: float = 0.1
+    seed: int = 0
+    workers: int = 0
+    device: str = "auto"
+    # Mixed precision on CUDA (bfloat16 autocast); the losses always run in float32.
+    amp: bool = False
+    max_images: int | None = None  # first N training images (sorted by name)
+    max_val_images: int | None = None
+    # Held-out share of the training images when the data has no testing split.
+    val_fraction: float = 0.1
+    # Keep decoded images in memory, downscaled to `cache_scale` x input size (small datasets).
+    cache_images: bool = True
+    cache_scale: float = 1.25
+    val_every: int = 1  # epochs
+
+    def validate(self) -> None:
+        self.model.validate()
+        self.augment.validate()
+        self.loss.validate()
+        for name in ("epochs", "batch_size", "val_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.workers < 0:
+            raise ConfigError(f"workers must be >= 0, got {self.workers}")
+        if not self.lr > 0:
+            raise ConfigError(f"lr must be positive, got {self.lr}")
+        if any(not 0.0 < f <= 1.0 for f in self.lr_decay_at):
+            raise ConfigError(f"lr_decay_at must hold fractions in (0, 1], got {self.lr_decay_at}")
+        if not 0.0 < self.val_fraction < 1.0:
+            raise ConfigError(f"val_fraction = {self.val_fraction} is outside (0, 1)")
+        if self.cache_scale < 1.0:
+            raise ConfigError(f"cache_scale must be >= 1, got {self.cache_scale}")
+        for name in ("max_images", "max_val_images"):
+            value = getattr(self, name)
+            if value is not None and value < 1:
+                raise ConfigError(f"{name} must be >= 1 or null, got {value}")
+
+    @property
+    def decay_epochs(self) -> list[int]:
+        """Epoch indices (0-based) after which the learning rate is multiplied by the factor."""
+        return sorted({max(1, round(f * self.epochs)) for f in self.lr_decay_at})
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _check_pair(name: str, value: list[float], lo: float, hi: float) -> None:
+    if len(value) != 2 or not lo <= value[0] <= value[1] <= hi:
+        raise ConfigError(f"augment.{name} must be [low, high] within [{lo}, {hi}], got {value}")
+
+
+def train_config_from_dict(data: dict, source: str = "<dict>") -> TrainConfig:
+    config = from_dict(TrainConfig, data, source)
+    try:
+        config.validate()
+    except ValueError as exc:
+        raise ConfigError(f"{source}: {exc}") from exc
+    return config
+
+
+def load_train_config(path: str | Path) -> TrainConfig:
+    return train_config_from_dict(load_yaml(path), str(path))

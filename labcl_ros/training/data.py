@@ -1,0 +1,176 @@
+"""Training and validation data: PS2.0 samples, three random views per image with grid targets,
+class frequencies q_k, and an epoch-aware sampler that makes every view a function of
+(seed, epoch, image) alone, so runs repeat exactly and resume mid-epoch with any worker count.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset, DistributedSampler, Sampler
+
+from labcl_ros.data.dataset import Sample, find_samples, load_sample, load_samples, make_grid_targets
+from labcl_ros.data.labels import GroundTruth
+from labcl_ros.structures import SHAPE_L
+from labcl_ros.training.augment import random_view
+from labcl_ros.training.config import TrainConfig
+
+LOG = logging.getLogger(__name__)
+
+
+@dataclass
+class LoadedSample:
+    sample: Sample
+    image_rgb: np.ndarray | None  # cached (downscaled) image, or None to read it each time
+    truth: GroundTruth
+    image_size: tuple[int, int]  # (width, height) of the original file
+
+
+@dataclass
+class DataSplits:
+    train: list[LoadedSample]
+    val: list[LoadedSample]
+    skipped: list[str]  # "path: reason" of every file left out
+    val_source: str  # "testing" or "held-out training"
+
+
+def _cache(image_bgr: np.ndarray, side: int | None) -> np.ndarray:
+    rgb = image_bgr[..., ::-1]
+    if side is not None and min(rgb.shape[:2]) > side:
+        rgb = cv2.resize(rgb, (side, side), interpolation=cv2.INTER_AREA)
+    return np.ascontiguousarray(rgb)
+
+
+def _load(samples: list[Sample], side: int | None, keep_images: bool) -> tuple[list[LoadedSample], list[str]]:
+    loaded, skipped = load_samples(samples)
+    items = [LoadedSample(s, _cache(image, side) if keep_images else None, truth, (image.shape[1], image.shape[0]))
+             for s, image, truth in loaded]
+    return items, skipped
+
+
+def has_testing_split(root: str | Path) -> bool:
+    return (Path(root) / "testing" / "all").is_dir()
+
+
+def load_splits(root: str | Path, config: TrainConfig) -> DataSplits:
+    """Training images (first `max_images` by name) and validation images: the testing split, or
+    a seeded held-out share of the training images when the data has none."""
+    train_index = find_samples(root, "training")
+    skipped = list(train_index.skipped)
+    samples = train_index.samples
+    if has_testing_split(root):
+        val_index = find_samples(root, "testing")
+        val_samples, val_source = val_index.samples, "testing"
+        skipped += val_index.skipped
+    else:
+        order = np.random.default_rng(config.seed).permutation(len(samples))
+        held = max(1, round(config.val_fraction * len(samples))) if len(samples) > 1 else 0
+        val_samples = [samples[i] for i in sorted(order[:held])]
+        samples = [samples[i] for i in sorted(order[held:])]
+        val_source = "held-out training"
+    if config.max_images is not None:
+        samples = samples[: config.max_images]
+    if config.max_val_images is not None:
+        val_samples = val_samples[: config.max_val_images]
+    side = round(config.model.input_size * config.cache_scale)
+    train, bad = _load(samples, side, config.cache_images)
+    skipped += bad
+    # Validation images are always kept, at the network's input size as the Detector feeds them.
+    val, bad = _load(val_samples, None, True)
+    skipped += bad
+    for item in val:
+        size = config.model.input_size
+        item.image_rgb = cv2.resize(item.image_rgb, (size, size), interpolation=cv2.INTER_AREA)
+    if not train:
+        raise ValueError(f"{root}: no usable training images ({len(skipped)} skipped)")
+    return DataSplits(train, val, skipped, val_source)
+
+
+def class_frequencies(samples: list[LoadedSample], grid_size: int) -> dict[str, list[float]]:
+    """q_k counted once over the training set on the G x G grid: background vs junction over all
+    cells, T vs L over the junction cells (a class never seen is given one cell so log q stays finite)."""
+    junction_cells = l_cells = 0
+    for item in samples:
+        targets = make_grid_targets(item.truth.junctions, grid_size)
+        mask = targets.junction > 0
+        junction_cells += int(mask.sum())
+        l_cells += int((targets.shape[mask] == SHAPE_L).sum())
+    cells = len(samples) * grid_size * grid_size
+    junction_cells = min(max(junction_cells, 1), cells - 1)
+    l_cells = min(max(l_cells, 1), max(junction_cells - 1, 1))
+    q_id = junction_cells / cells
+    q_l = l_cells / max(junction_cells, 2)
+    return {"id": [1.0 - q_id, q_id], "shape": [1.0 - q_l, q_l]}
+
+
+class ViewDataset(Dataset):
+    """Indexed by (epoch, image); yields `views` augmented views with their grid targets."""
+
+    def __init__(self, samples: list[LoadedSample], config: TrainConfig, views: int) -> None:
+        self.samples = samples
+        self.config = config
+        self.views = views
+        self.side = round(config.model.input_size * config.cache_scale)
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def image(self, item: LoadedSample) -> np.ndarray:
+        if item.image_rgb is not None:
+            return item.image_rgb
+        image, _ = load_sample(item.sample)
+        return _cache(image, self.side)
+
+    def __getitem__(self, key: tuple[int, int]) -> dict[str, torch.Tensor]:
+        epoch, index = key
+        rng = np.random.default_rng([self.config.seed, epoch, index])
+        item = self.samples[index]
+        image = self.image(item)
+        size, grid = self.config.model.input_size, self.config.model.grid_size
+        images, junction, shape, offset, direction = [], [], [], [], []
+        for _ in range(self.views):
+            view, junctions = random_view(image, item.truth.junctions, size, rng, self.config.augment)
+            targets = make_grid_targets(junctions, grid)
+            images.append(view)
+            junction.append(targets.junction)
+            shape.append(targets.shape)
+            offset.append(targets.offset)
+            direction.append(targets.direction)
+        return {
+            "images": torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2),  # (V, 3, S, S) uint8 RGB
+            "junction": torch.from_numpy(np.stack(junction)),
+            "shape": torch.from_numpy(np.stack(shape)),
+            "offset": torch.from_numpy(np.stack(offset)),
+            "direction": torch.from_numpy(np.stack(direction)),
+        }
+
+
+class EpochSampler(Sampler):
+    """This rank's share of a DistributedSampler permutation, as (epoch, index) keys, starting
+    `start` samples into the epoch (to resume mid-epoch)."""
+
+    def __init__(self, size: int, seed: int, rank: int = 0, world_size: int = 1) -> None:
+        self.size, self.seed, self.rank, self.world_size = size, seed, rank, world_size
+        self.epoch = 0
+        self.start = 0
+
+    def set_epoch(self, epoch: int, start: int = 0) -> None:
+        self.epoch, self.start = epoch, start
+
+    def indices(self) -> list[int]:
+        sampler = DistributedSampler(range(self.size), num_replicas=self.world_size, rank=self.rank,
+                                     shuffle=True, seed=self.seed)
+        sampler.set_epoch(self.epoch)
+        return list(sampler)
+
+    def __len__(self) -> int:
+        return len(self.indices()) - self.start
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        return iter([(self.epoch, i) for i in self.indices()[self.start:]])

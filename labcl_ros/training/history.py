@@ -1,0 +1,52 @@
+"""The per-epoch log: a CSV file and a PNG of the loss and validation curves."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from labcl_ros.training.objective import LOSS_NAMES
+
+COLUMNS = ("epoch", "lr", "loss", *LOSS_NAMES, "junction_precision", "junction_recall", "junction_f1",
+           "slot_precision", "slot_recall", "slot_f1", "seconds")
+
+
+def write_csv(path: Path, history: list[dict]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        for row in history:
+            writer.writerow({key: ("" if row.get(key) is None else row.get(key)) for key in COLUMNS})
+    tmp.replace(path)
+
+
+def plot_curves(path: Path, history: list[dict]) -> None:
+    figure = Figure(figsize=(11, 4.2), dpi=110)
+    FigureCanvasAgg(figure)
+    losses, metrics = figure.add_subplot(1, 2, 1), figure.add_subplot(1, 2, 2)
+    epochs = [row["epoch"] for row in history]
+    for name in ("loss", *LOSS_NAMES):
+        values = [row.get(name) for row in history]
+        if any(v is not None and v > 0 for v in values):
+            losses.plot(epochs, [v if v is not None and v > 0 else math.nan for v in values], label=name)
+    losses.set_yscale("log")
+    losses.set_xlabel("epoch")
+    losses.set_title("training losses (unweighted; loss = weighted total)")
+    losses.legend(fontsize=7)
+    for name, style in (("junction_precision", "C0-"), ("junction_recall", "C0--"),
+                        ("slot_precision", "C1-"), ("slot_recall", "C1--")):
+        values = [row.get(name) for row in history]
+        metrics.plot(epochs, [math.nan if v is None else v for v in values], style, label=name.replace("_", " "))
+    metrics.set_ylim(0, 1.02)
+    metrics.set_xlabel("epoch")
+    metrics.set_title("validation (PS2.0 protocol)")
+    metrics.legend(fontsize=7, loc="lower right")
+    figure.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp.png")
+    figure.savefig(tmp)
+    tmp.replace(path)

@@ -1,0 +1,85 @@
+"""The LaB-CL losses (eq. 1-5 of the paper), in float32 with log-sum-exp.
+
+Notation: z_i the normalised projection of anchor cell i, y_i its class, A_k the anchors of class
+k in the minibatch, M_k the memory bank of class k (empty in the shape space), c_k the prototype
+of class k and tau the temperature. The contrast set of anchor i is every anchor except i, every
+bank entry and both prototypes; its positives P(i) are the members of class y_i among them, so
+|P(i)| = |A_y| + |M_y|. With n_k = |A_k| + |M_k| + 1 (each class's size, prototype included):
+
+    L_CL  = mean_i  -1/|P(i)| sum_{p in P(i)} log( exp(z_i.z_p/tau) / D_i )                 (1, 2)
+    D_i   = sum_k 1/n_k sum_{j in A_k u M_k u {c_k}, j != i} exp(z_i.z_j/tau)
+    L_A   = mean_i  1/(|A_y| + |M_y|) sum_{p in P(i)} (z_i.z_p - 1)^2                          (3)
+    L_LC  = mean_i  -log softmax(logits_i + log q)_{y_i}                                      (4)
+    L_Reg = 1/|J| sum_{i in J} (x_i - x^_i)^2 + (y_i - y^_i)^2 + (cos_i - cos^_i)^2 + (sin_i - sin^_i)^2   (5)
+
+A class missing from the minibatch still has its prototype (and bank), so every |P(i)| >= 1.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+
+def _zero(*tensors: torch.Tensor) -> torch.Tensor:
+    """A zero that still touches `tensors`, so every parameter gets a (zero) gradient under DDP."""
+    return sum(t.float().sum() * 0.0 for t in tensors)
+
+
+def balanced_contrastive(anchors: torch.Tensor, labels: torch.Tensor, prototypes: torch.Tensor,
+                         bank: torch.Tensor | None = None, bank_labels: torch.Tensor | None = None,
+                         temperature: float = 0.1, attraction: bool = False
+                         ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Balanced supervised contrastive loss (eq. 1, or eq. 2 with a bank) and the further
+    attraction (eq. 3, zero unless `attraction`). anchors (N, D), labels (N,) in [0, K),
+    prototypes (K, D) for classes 0..K-1, bank (M, D) with bank_labels (M,).
+
+    Only the denominator needs the N x (N + M + K) similarities; the sums over positives are
+    taken through per-class sums and second moments of the contrast set, minus the anchor itself."""
+    num_classes = prototypes.shape[0]
+    if len(anchors) == 0:
+        return _zero(anchors, prototypes), _zero(anchors, prototypes)
+    z = anchors.float()
+    if bank is None or len(bank) == 0:
+        bank = z.new_zeros((0, z.shape[1]))
+        bank_labels = labels.new_zeros(0)
+    contrast = torch.cat([z, bank.float().detach(), prototypes.float()])
+    contrast_labels = torch.cat([labels, bank_labels.to(labels), torch.arange(num_classes, device=z.device)])
+    n = len(z)
+    class_size = torch.bincount(contrast_labels, minlength=num_classes).float()  # |A_k| + |M_k| + 1
+    # One matmul gives z_i.z_j / tau - log n_{y_j}: the anchors carry a constant 1, the contrast
+    # set its class's -log n_k.
+    weighted = torch.cat([z / temperature, z.new_ones((n, 1))], dim=1) @ torch.cat(
+        [contrast, -class_size.log()[contrast_labels][:, None]], dim=1).T
+    self_index = torch.arange(n, device=z.device)
+    weighted = weighted.index_put((self_index, self_index), z.new_tensor(float("-inf")))
+    log_denominator = torch.logsumexp(weighted, dim=1)
+
+    one_hot = F.one_hot(contrast_labels, num_classes).float()  # (N + M + K, K)
+    class_sums = one_hot.T @ contrast  # (K, D)
+    self_similarity = (z * z).sum(1)
+    num_positives = class_size[labels] - 1.0  # |A_y| + |M_y| >= 1 thanks to the prototype
+    positive_similarity = ((z * class_sums[labels]).sum(1) - self_similarity) / num_positives
+    contrastive = (log_denominator - positive_similarity / temperature).mean()
+    if not attraction:
+        return contrastive, _zero(z)
+    # sum_p (z_i.z_p - 1)^2 = z_i^T C_y z_i - (z_i.z_i)^2 - 2 sum_p z_i.z_p + |P(i)|, C_k = sum_{j in k} z_j z_j^T.
+    quadratic = torch.stack([((z @ ((contrast.T * one_hot[:, k]) @ contrast)) * z).sum(1)
+                             for k in range(num_classes)], dim=1)  # (N, K): z_i^T C_k z_i
+    squares = quadratic.gather(1, labels[:, None]).squeeze(1) - self_similarity ** 2
+    pull = (squares - 2.0 * positive_similarity * num_positives + num_positives) / num_positives
+    return contrastive, pull.mean()
+
+
+def logit_compensated_ce(logits: torch.Tensor, labels: torch.Tensor, log_prior: torch.Tensor) -> torch.Tensor:
+    """Cross entropy of (N, K) logits plus log q_k (eq. 4); zero for no cells."""
+    if len(logits) == 0:
+        return _zero(logits)
+    return F.cross_entropy(logits.float() + log_prior.to(logits.device).float(), labels)
+
+
+def regression_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Sum of squared errors of (x, y, cos, sin), averaged over the junction cells (eq. 5)."""
+    if len(predicted) == 0:
+        return _zero(predicted)
+    return ((predicted.float() - target.float()) ** 2).sum(1).mean()

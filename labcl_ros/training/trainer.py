@@ -1,0 +1,334 @@
+"""The training loop: views, losses, Adam with step decays, validation, checkpoints, resume.
+
+A checkpoint's `training_state` holds the optimiser, the epoch and step reached, the banks, the
+running sums of the epoch, the history and the random states, all as tensors, numbers, strings,
+lists and dicts (it loads with `torch.load(weights_only=True)`). Every augmentation and every
+sampled anchor is drawn from generators seeded by (seed, epoch, image or step), so a resumed
+run, even one stopped mid-epoch, continues exactly as the uninterrupted run would have.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import signal
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from labcl_ros.detector import resolve_device
+from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
+from labcl_ros.model.network import LaBCLNet
+from labcl_ros.training.config import TrainConfig
+from labcl_ros.training.data import EpochSampler, ViewDataset, class_frequencies, load_splits
+from labcl_ros.training.distributed import (
+    DistContext,
+    any_rank,
+    barrier,
+    context_from_environment,
+    init_process_group,
+)
+from labcl_ros.training.history import plot_curves, write_csv
+from labcl_ros.training.objective import LOSS_NAMES, Objective
+from labcl_ros.training.validation import selection_score, validate
+
+LAST, BEST = "last.pt", "best.pt"
+PLOT_INTERVAL_S = 60.0  # drawing the curves costs seconds: redraw at most this often, and at the end
+
+
+class ResumeError(ValueError):
+    """A checkpoint that cannot continue this run; the message says why."""
+
+
+def rng_state() -> dict[str, Any]:
+    """Global random states of torch, numpy and Python as checkpoint-safe values."""
+    _, keys, pos, has_gauss, cached = np.random.get_state()
+    version, internal, gauss = random.getstate()
+    state: dict[str, Any] = {
+        "torch": torch.get_rng_state(),
+        "numpy": {"keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos), "has_gauss": int(has_gauss),
+                  "cached_gaussian": float(cached)},
+        "python": {"version": version, "internal": list(internal), "gauss": gauss},
+    }
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    numpy = state["numpy"]
+    np.random.set_state(("MT19937", numpy["keys"].numpy().astype(np.uint32), numpy["pos"], numpy["has_gauss"],
+                         numpy["cached_gaussian"]))
+    python = state["python"]
+    random.setstate((python["version"], tuple(python["internal"]), python["gauss"]))
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def _step_generator(seed: int, epoch: int, step: int) -> torch.Generator:
+    value = int(np.random.SeedSequence([seed, epoch, step]).generate_state(1, dtype=np.uint64)[0] >> 1)
+    return torch.Generator().manual_seed(value)
+
+
+class Trainer:
+    def __init__(self, config: TrainConfig, data_root: str | Path, out_dir: str | Path,
+                 resume: str | Path | None = None, context: DistContext | None = None,
+                 progress: bool = True, init_method: str | None = None,
+                 log: Callable[[str], None] | None = None,
+                 step_callback: Callable[[Trainer], None] | None = None) -> None:
+        config.validate()
+        self.config = config
+        self.context = context or context_from_environment()
+        self.device = self._device(config.device)
+        init_process_group(self.context, self.device, init_method)
+        self.out_dir = Path(out_dir)
+        self.progress = progress and self.context.is_main
+        self._log = log or (lambda text: print(text, file=sys.stderr, flush=True))
+        self.step_callback = step_callback
+        self.stop_requested = False
+        self._last_plot = -math.inf
+
+        self.splits = load_splits(data_root, config)
+        self.data_root = str(data_root)
+        for line in self.splits.skipped:
+            self.log(f"skipped {line}")
+        checkpoint = load_checkpoint(resume) if resume else None
+        if checkpoint is not None and checkpoint.training_state is None:
+            raise ResumeError(f"{resume}: holds no training state (an inference-only model cannot be resumed)")
+        if checkpoint is not None and checkpoint.model.config != config.model:
+            raise ResumeError(f"{resume}: its model config {checkpoint.model.config} differs from {config.model}")
+        # q_k is counted once over the training set and then travels with the checkpoint.
+        self.frequencies = (checkpoint.metadata["class_frequencies"] if checkpoint is not None
+                            else class_frequencies(self.splits.train, config.model.grid_size))
+
+        torch.manual_seed(config.seed)
+        self.model = LaBCLNet(config.model, config.backbone_weights).to(self.device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
+        self.objective = Objective(config.loss, self.frequencies, config.model.projector_out, self.device,
+                                   self.context)
+        self.dataset = ViewDataset(self.splits.train, config, self.objective.views)
+        self.sampler = EpochSampler(len(self.dataset), config.seed, self.context.rank, self.context.world_size)
+        self.epoch = 0  # epochs completed
+        self.step = 0  # steps completed within the current epoch
+        self.global_step = 0
+        self.sums: dict[str, float] = {}
+        self.history: list[dict[str, Any]] = []
+        self.best_score = -1.0
+        if checkpoint is not None:
+            self._restore(checkpoint.model, checkpoint.training_state)
+            self.log(f"resumed from {resume} at epoch {self.epoch + 1}, step {self.step}")
+        self.network: torch.nn.Module = self.model
+        if self.context.enabled:
+            device_ids = [self.device.index] if self.device.type == "cuda" else None
+            self.network = DistributedDataParallel(self.model, device_ids=device_ids,
+                                                   find_unused_parameters=not config.loss.contrastive)
+
+    @staticmethod
+    def _device(requested: str) -> torch.device:
+        device = resolve_device(requested)
+        context = context_from_environment()
+        if device.type == "cuda" and context.enabled:
+            torch.cuda.set_device(context.local_rank)
+            return torch.device("cuda", context.local_rank)
+        return device
+
+    def log(self, text: str) -> None:
+        if self.context.is_main:
+            self._log(text)
+
+    # -- checkpoints ------------------------------------------------------------------------
+
+    def training_state(self) -> dict[str, Any]:
+        return {
+            "optimizer": self.optimizer.state_dict(),
+            "banks": self.objective.state_dict(),
+            "epoch": self.epoch,
+            "step": self.step,
+            "global_step": self.global_step,
+            "sums": dict(self.sums),
+            "history": list(self.history),
+            "best_score": self.best_score,
+            "rng": rng_state(),
+        }
+
+    def metadata(self) -> dict[str, Any]:
+        return {
+            "class_frequencies": self.frequencies,
+            "train_config": self.config.to_dict(),
+            "epochs_completed": self.epoch,
+            "validation": self.history[-1] if self.history else None,
+            "data": self.data_root,
+            "train_images": len(self.splits.train),
+            "val_images": len(self.splits.val),
+            "val_source": self.splits.val_source,
+        }
+
+    def save(self, name: str) -> Path | None:
+        if not self.context.is_main:
+            return None
+        return save_checkpoint(self.out_dir / name, self.model, self.metadata(), self.training_state())
+
+    def _restore(self, model: LaBCLNet, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(model.state_dict())
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.objective.load_state_dict(state["banks"])
+        self.epoch, self.step, self.global_step = int(state["epoch"]), int(state["step"]), int(state["global_step"])
+        self.sums = dict(state["sums"])
+        self.history = list(state["history"])
+        self.best_score = float(state["best_score"])
+        set_rng_state(state["rng"])
+
+    # -- the loop ---------------------------------------------------------------------------
+
+    def learning_rate(self, epoch: int) -> float:
+        decays = sum(1 for milestone in self.config.decay_epochs if epoch >= milestone)
+        return self.config.lr * self.config.lr_decay_factor ** decays
+
+    def fit(self) -> str:
+        """Train to the configured epochs; 'finished', or 'interrupted' after Ctrl-C (checkpoint written)."""
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.log(f"training on {len(self.splits.train)} images, validating on {len(self.splits.val)} "
+                 f"({self.splits.val_source}); device {self.device}, world size {self.context.world_size}; "
+                 f"q_id {self.frequencies['id'][1]:.5f}, q_L {self.frequencies['shape'][1]:.4f}")
+        previous = self._install_signal_handlers()
+        try:
+            while self.epoch < self.config.epochs:
+                epoch_start = time.perf_counter() - self.sums.get("seconds", 0.0)
+                if not self._train_epoch(self.epoch, epoch_start):
+                    self.save(LAST)
+                    self.plot()
+                    self.log(f"interrupted: wrote {self.out_dir / LAST} (epoch {self.epoch + 1}, step {self.step}); "
+                             f"continue with --resume {self.out_dir / LAST}")
+                    return "interrupted"
+                self._end_epoch(time.perf_counter() - epoch_start)
+                if any_rank(self.stop_requested, self.context, self.device):
+                    self.plot()
+                    self.log(f"interrupted after epoch {self.epoch}: wrote {self.out_dir / LAST}")
+                    return "interrupted"
+        finally:
+            self._restore_signal_handlers(previous)
+        return "finished"
+
+    def _train_epoch(self, epoch: int, epoch_start: float) -> bool:
+        config = self.config
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.learning_rate(epoch)
+        self.model.train()
+        self.sampler.set_epoch(epoch, self.step * config.batch_size)
+        loader = DataLoader(self.dataset, batch_size=config.batch_size, sampler=self.sampler,
+                            num_workers=config.workers, pin_memory=self.device.type == "cuda")
+        total_steps = self.step + math.ceil(len(self.sampler) / config.batch_size)
+        bar = tqdm(total=total_steps, initial=self.step, desc=f"epoch {epoch + 1}/{config.epochs}",
+                   disable=not self.progress, dynamic_ncols=True, leave=True)
+        try:
+            for batch in loader:
+                parts, total = self._train_step(batch, epoch)
+                self.sums["count"] = self.sums.get("count", 0.0) + 1
+                self.sums["loss"] = self.sums.get("loss", 0.0) + total
+                for name, value in parts.items():
+                    self.sums[name] = self.sums.get(name, 0.0) + value
+                self.sums["seconds"] = time.perf_counter() - epoch_start
+                self.step += 1
+                self.global_step += 1
+                bar.update(1)
+                count = self.sums["count"]
+                bar.set_postfix({name: f"{self.sums[name] / count:.3g}" for name in ("loss", *LOSS_NAMES)
+                                 if name in self.sums}, refresh=False)
+                if self.step_callback is not None:
+                    self.step_callback(self)
+                if any_rank(self.stop_requested, self.context, self.device):
+                    return False
+        finally:
+            bar.close()
+        return True
+
+    def _train_step(self, batch: dict[str, torch.Tensor], epoch: int) -> tuple[dict[str, float], float]:
+        images = batch["images"]
+        b, views = images.shape[:2]
+
+        def view_major(tensor: torch.Tensor) -> torch.Tensor:
+            return tensor.transpose(0, 1).reshape(views * b, *tensor.shape[2:]).to(self.device, non_blocking=True)
+
+        targets = {key: view_major(batch[key]) for key in ("junction", "shape", "offset", "direction")}
+        amp = self.config.amp and self.device.type == "cuda"
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=amp):
+            out = self.network(view_major(images), contrastive=self.config.loss.contrastive)
+        result = self.objective(out, targets, b, _step_generator(self.config.seed, epoch, self.step))
+        self.optimizer.zero_grad(set_to_none=True)
+        result.total.backward()
+        self.optimizer.step()
+        return result.parts, float(result.total.detach())
+
+    def _end_epoch(self, seconds: float) -> None:
+        epoch = self.epoch
+        count = max(self.sums.get("count", 1.0), 1.0)
+        row: dict[str, Any] = {"epoch": epoch + 1, "lr": self.learning_rate(epoch), "seconds": round(seconds, 2)}
+        row.update({name: self.sums[name] / count for name in ("loss", *LOSS_NAMES) if name in self.sums})
+        validate_now = (epoch + 1) % self.config.val_every == 0 or epoch + 1 == self.config.epochs
+        improved = False
+        if self.context.is_main and validate_now and self.splits.val:
+            metrics = validate(self.model, self.splits.val, self.device, self.config.batch_size)
+            row.update(metrics)
+            score = selection_score(metrics)
+            improved = score > self.best_score
+            if improved:
+                self.best_score = score
+            self.log(self._summary_line(row))
+        self.history.append(row)
+        self.epoch, self.step, self.sums = epoch + 1, 0, {}
+        if self.context.is_main:
+            self.save(LAST)
+            if improved:
+                self.save(BEST)
+            write_csv(self.out_dir / "log.csv", self.history)
+            if self.epoch == self.config.epochs or time.monotonic() - self._last_plot >= PLOT_INTERVAL_S:
+                self.plot()
+        barrier(self.context)
+
+    def plot(self) -> None:
+        if self.context.is_main and self.history:
+            plot_curves(self.out_dir / "curves.png", self.history)
+            self._last_plot = time.monotonic()
+
+    @staticmethod
+    def _summary_line(row: dict[str, Any]) -> str:
+        def fmt(value: Any) -> str:
+            return "n/a" if value is None else f"{value:.3f}"
+
+        return (f"epoch {row['epoch']}: loss {row.get('loss', float('nan')):.4f}"
+                f" | junctions P {fmt(row['junction_precision'])} R {fmt(row['junction_recall'])}"
+                f" | slots P {fmt(row['slot_precision'])} R {fmt(row['slot_recall'])}"
+                f" | {row['seconds']:.0f} s")
+
+    # -- Ctrl-C -----------------------------------------------------------------------------
+
+    def _install_signal_handlers(self) -> dict[int, Any]:
+        import threading
+
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+
+        def handler(signum: int, frame: Any) -> None:
+            if self.stop_requested:
+                raise KeyboardInterrupt
+            self.stop_requested = True
+            self._log("stopping after this step and writing a checkpoint (press Ctrl-C again to abort)")
+
+        previous = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, handler)
+        return previous
+
+    @staticmethod
+    def _restore_signal_handlers(previous: dict[int, Any]) -> None:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
