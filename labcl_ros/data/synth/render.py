@@ -425,7 +425,7 @@ def _light_pools(rng: np.random.Generator, count: int, warm: bool) -> np.ndarray
 def _wet(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Rain: darker, glossier ground, puddles mirroring a grey sky, lights streaking along rays."""
     image = image * rng.uniform(0.7, 0.9)
-    puddles = np.clip((_smooth(rng, int(rng.integers(6, 14))) - rng.uniform(0.0, 0.8)) * 1.5, 0, 1)
+    puddles = np.clip((_fractal(rng, (4, 10, 30)) - rng.uniform(0.2, 0.8)) * 2.0, 0, 1)
     sky = np.array([0.55, 0.52, 0.48], np.float32) * rng.uniform(0.6, 1.1) * (1 + 0.2 * _smooth(rng, 5))
     image = image * (1 - 0.4 * puddles) + 0.4 * puddles * sky * (0.5 + 0.5 * image)
     streaks = np.zeros((SIZE, SIZE), np.uint8)
@@ -554,7 +554,7 @@ def paint_scene(layout: Layout, rng: np.random.Generator) -> np.ndarray:
     if not indoor and not night and rng.random() < 0.35:
         _building_shadow(shade, rng)
     if night:
-        light = rng.uniform(0.22, 0.4) + 0.7 * _light_pools(rng, int(rng.integers(1, 4)), warm=rng.random() < 0.6)
+        light = rng.uniform(0.3, 0.5) + 0.7 * _light_pools(rng, int(rng.integers(1, 4)), warm=rng.random() < 0.6)
     elif indoor:
         light = rng.uniform(0.5, 0.8) + 0.3 * _light_pools(rng, int(rng.integers(2, 6)), warm=False)
     else:
@@ -565,6 +565,11 @@ def paint_scene(layout: Layout, rng: np.random.Generator) -> np.ndarray:
     if (not indoor and rng.random() < 0.15) or (indoor and kind == "epoxy" and rng.random() < 0.5):
         image = _wet(image, rng)
     image = _smear(image, rng)
+    # Auto exposure lifts dark scenes (night, dark asphalt) and their noise with them.
+    target = rng.uniform(0.22, 0.35)
+    level = float(image[::8, ::8].mean())
+    if level < target:
+        image *= np.float32(min(3.0, target / max(level, 1e-3)))
     image = _camera(image, rng, night)
     image = _ego_car(image, rng)
     return np.clip(image * 255.0, 0, 255).astype(np.uint8)
