@@ -179,6 +179,11 @@ class ImageBag:
             read += 1
             if frame is not None:
                 yield frame
+        if read < self.frame_count:
+            # rosbags can end a damaged mcap chunk early without an error; the index knows better.
+            raise BagTruncatedError(
+                f"{self.path}: the bag ends after {read} of {self.frame_count} frames on {self.topic} that its "
+                "index lists, it is truncated or corrupt", read)
 
     def _frames_of(self, group: list[tuple[Any, int, bytes]], first_index: int) -> Iterator[Frame | None]:
         """The group's image frames (None for an undecodable one), with their labels attached."""
