@@ -108,8 +108,11 @@ def _cells(kind: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]
     """Mortar joints (bool) and a per-cell tone in [0, 1) for tiled grounds."""
     pitch = rng.uniform(24, 70) if kind == "tiles" else rng.uniform(12, 18)
     angle = rng.uniform(0, np.pi) if rng.random() < 0.5 else rng.choice([0.0, np.pi / 2]) + rng.normal(0, 0.05)
-    u = (XX * np.cos(angle) + YY * np.sin(angle)) / pitch
-    v = (-XX * np.sin(angle) + YY * np.cos(angle)) / (pitch * (2.0 if kind == "brick" else 1.0))
+    # Python floats keep the float32 grids float32 (a numpy float64 scalar would promote them).
+    cos, sin = float(np.cos(angle)) / pitch, float(np.sin(angle)) / pitch
+    stretch = 0.5 if kind == "brick" else 1.0
+    u = XX * cos + YY * sin
+    v = (YY * cos - XX * sin) * stretch
     if kind == "brick":
         u = u + 0.5 * (np.floor(v) % 2)
     width = 0.04 if kind == "tiles" else 0.09
@@ -302,7 +305,8 @@ def _far_side(row: Row, depth: float) -> np.ndarray:
     """Signed distance (px) of every pixel beyond a row's far end, positive outside."""
     normal = np.array([row.entrance[1], -row.entrance[0]])
     origin = row.xy[0] + normal * depth
-    return (XX - origin[0]) * normal[0] + (YY - origin[1]) * normal[1]
+    nx, ny = float(normal[0]), float(normal[1])
+    return XX * nx + YY * ny - float(origin @ normal)
 
 
 def _borders(albedo: np.ndarray, layout: Layout, rng: np.random.Generator, indoor: bool) -> np.ndarray:
@@ -380,7 +384,7 @@ def _draw_car(albedo: np.ndarray, hull: np.ndarray, footprint: np.ndarray, rng: 
     alpha = cv2.GaussianBlur(mask, (0, 0), 1.5).astype(np.float32)[..., None] / 255.0
     color = np.array(CAR_COLORS[int(rng.integers(len(CAR_COLORS)))], np.float32) * rng.uniform(0.75, 1.1)
     yy, xx = YY[y0:y1, x0:x1], XX[y0:y1, x0:x1]
-    r = np.hypot(xx - CENTRE[0], yy - CENTRE[1])
+    r = np.hypot(xx - float(CENTRE[0]), yy - float(CENTRE[1]))
     r_near = np.min(np.linalg.norm(footprint - CENTRE, axis=1))
     t = (r - r_near) / max(1.0, 0.5 * (w + h))  # 0 at the car's nearest point, growing outward
     window = (t > rng.uniform(0.3, 0.45)) & (t < rng.uniform(0.6, 0.8))
@@ -428,14 +432,14 @@ def _wet(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     puddles = np.clip((_fractal(rng, (4, 10, 30)) - rng.uniform(0.2, 0.8)) * 2.0, 0, 1)
     sky = np.array([0.55, 0.52, 0.48], np.float32) * rng.uniform(0.6, 1.1) * (1 + 0.2 * _smooth(rng, 5))
     image = image * (1 - 0.4 * puddles) + 0.4 * puddles * sky * (0.5 + 0.5 * image)
-    streaks = np.zeros((SIZE, SIZE), np.uint8)
+    streaks = np.zeros((SIZE // 4, SIZE // 4), np.uint8)  # soft anyway: drawn at quarter size
     for _ in range(int(rng.integers(1, 5))):
         angle = rng.uniform(0, 2 * np.pi)
         r0 = rng.uniform(150, 250)
         direction = np.array([np.cos(angle), np.sin(angle)])
         p, q = CENTRE + direction * r0, CENTRE + direction * (r0 + rng.uniform(150, 400))
-        _line(streaks, p, q, int(rng.uniform(12, 40)))
-    glow = cv2.GaussianBlur(streaks, (0, 0), 12).astype(np.float32) / 255.0
+        _line(streaks, p / 4, q / 4, max(1, int(rng.uniform(3, 10))))
+    glow = cv2.resize(cv2.GaussianBlur(streaks, (0, 0), 3), (SIZE, SIZE)).astype(np.float32) / 255.0
     return image + rng.uniform(0.08, 0.25) * glow[..., None]
 
 
@@ -468,7 +472,7 @@ def _ground_warp(k: float = 1.0 / 1000.0) -> tuple[np.ndarray, np.ndarray]:
 GROUND_WARP_X, GROUND_WARP_Y = _ground_warp()
 PIXEL_X, PIXEL_Y = XX - 0.5, YY - 0.5  # cv2 sample positions of the pixel centres
 REGION_ONE_HOT = np.eye(4, dtype=np.float32)[REGIONS]
-RADIUS_SQ = ((XX - CENTRE[0]) ** 2 + (YY - CENTRE[1]) ** 2) / SIZE**2
+RADIUS_SQ = (((XX - CENTRE[0]) ** 2 + (YY - CENTRE[1]) ** 2) / SIZE**2).astype(np.float32)
 
 
 def _smear(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -489,14 +493,15 @@ def _smear(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def _camera(image: np.ndarray, rng: np.random.Generator, night: bool) -> np.ndarray:
-    """Per-camera exposure and tint (seams at the region borders), vignetting, blur, noise."""
+    """Per-camera exposure and tint (seams at the region borders), vignetting, washed-out colour,
+    blur and noise."""
     gains = (rng.uniform(0.85, 1.15, (4, 1)) * rng.uniform(0.97, 1.03, (4, 3))).astype(np.float32)
-    image = image * (REGION_ONE_HOT @ gains)
-    # Around-view cameras give washed-out colour.
-    grey = image.mean(axis=2, keepdims=True)
-    image = grey + np.float32(rng.uniform(0.55, 0.9)) * (image - grey)
     # The mosaic is brightest near the car and falls off outward.
-    image *= (1.0 - np.float32(rng.uniform(0.0, 0.5)) * RADIUS_SQ)[..., None]
+    vignette = 1.0 - np.float32(rng.uniform(0.0, 0.5)) * RADIUS_SQ
+    image = image * (REGION_ONE_HOT @ gains) * vignette[..., None]
+    grey = cv2.cvtColor(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
+    saturation = rng.uniform(0.55, 0.9)
+    image = cv2.addWeighted(image, saturation, grey, 1.0 - saturation, 0.0)
     image = cv2.GaussianBlur(image, (0, 0), rng.uniform(0.3, 1.0))
     noise_level = rng.uniform(0.01, 0.03) * (2.0 if night else 1.0)
     image += np.float32(noise_level) * _grain(rng)
