@@ -31,11 +31,12 @@ from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 from visualization_msgs.msg import Marker, MarkerArray
 
 from labcl_ros.config import DecodeConfig, DetectorConfig
-from labcl_ros.detector import Detector, DeviceError
+from labcl_ros.detector import Detection, Detector, DeviceError
 from labcl_ros.imaging import SUPPORTED_ENCODINGS, decode_compressed, decode_raw, encode_compressed
 from labcl_ros.model.checkpoint import CheckpointError
 from labcl_ros.ros.messages import cloud_points, junction_cloud, slot_markers
 from labcl_ros.ros.node import LabclNode
+from labcl_ros.structures import SHAPE_L, SHAPE_T, SLOT_PERPENDICULAR, Junctions, Slots
 from labcl_ros.visualization import draw_detection
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -443,3 +444,29 @@ def test_cuda_missing_falls_back_or_refuses_when_required(context, tiny_checkpoi
         fallback.destroy_node()
     with pytest.raises(DeviceError, match="CUDA is not available"):
         node(device="cuda", require_device=True)
+
+
+def test_known_slot_values_in_metres_and_pixels_through_dds(harness_factory) -> None:
+    """A scene whose junctions and slot are known (the detector returns them, as a trained model
+    would): the node's messages carry exactly those numbers, with the geometry parameters."""
+    harness = harness_factory(qos_reliability="reliable", publish_debug_image=False,
+                              **{"geometry.metres_per_pixel": 0.02, "geometry.origin_u": 300.0,
+                                 "geometry.origin_v": 450.0})
+    junctions = Junctions(x=[0.35, 0.65], y=[0.5, 0.5], direction=[np.pi / 2, np.pi / 2],
+                          shape=[SHAPE_T, SHAPE_L], score=[0.9, 0.75])
+    slots = Slots(a=[0], b=[1], score=[0.75], kind=[SLOT_PERPENDICULAR],
+                  polygon=[[[0.35, 0.5], [0.65, 0.5], [0.65, 0.8], [0.35, 0.8]]])
+    harness.node.detector.detect = lambda image: Detection(junctions, slots, (image.shape[1], image.shape[0]))
+    publisher = harness.publisher(Image, "image")
+    cloud = harness.send(publisher, camera.frame_message(0, 600, 600, "bgr8", 0, None))
+    points = cloud_points(cloud)
+    # Pixels (210, 300) and (390, 300); origin pixel (300, 450) at 0.02 m / px.
+    np.testing.assert_allclose(points["u"], [210, 390], rtol=1e-6)
+    np.testing.assert_allclose(points["v"], [300, 300], rtol=1e-6)
+    np.testing.assert_allclose(points["x"], [3.0, 3.0], rtol=1e-6)
+    np.testing.assert_allclose(points["y"], [1.8, -1.8], rtol=1e-6)
+    np.testing.assert_allclose(np.abs(points["yaw"]), [np.pi, np.pi], rtol=1e-6)  # pointing backwards
+    assert points["shape"].tolist() == [0, 1]
+    (slot,) = [m for m in harness.slots[(100, 12345)].markers if m.ns == "slots"]
+    np.testing.assert_allclose([(p.x, p.y) for p in slot.points],
+                               [(3.0, 1.8), (3.0, -1.8), (-0.6, -1.8), (-0.6, 1.8), (3.0, 1.8)], atol=1e-6)
