@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from labcl_ros.data.synth.layout import EGO_CAR, IMAGE_SIZE, SEPARATOR_LENGTH, Layout, Row, sample_layout
+from labcl_ros.data.synth.layout import EGO_CAR, IMAGE_SIZE, SEPARATOR_LENGTH, Layout, sample_layout
 from labcl_ros.structures import SLOT_PARALLEL, Junctions
 
 SIZE = IMAGE_SIZE
@@ -301,25 +301,42 @@ def _paint(albedo: np.ndarray, layout: Layout, rng: np.random.Generator) -> np.n
     return albedo * (1 - alpha) + alpha * color
 
 
-def _far_side(row: Row, depth: float) -> np.ndarray:
-    """Signed distance (px) of every pixel beyond a row's far end, positive outside."""
-    normal = np.array([row.entrance[1], -row.entrance[0]])
-    origin = row.xy[0] + normal * depth
-    nx, ny = float(normal[0]), float(normal[1])
-    return XX * nx + YY * ny - float(origin @ normal)
+def _beyond(origin: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Signed distance (px) of every pixel from the line through `origin` across `normal`,
+    positive on the side `normal` points to."""
+    return XX * float(normal[0]) + YY * float(normal[1]) - float(origin @ normal)
+
+
+def _zone(albedo: np.ndarray, beyond: np.ndarray, other: np.ndarray, kerb_width: float,
+          kerb_tone: float) -> np.ndarray:
+    """`other` where `beyond` > 0, with a kerb band of `kerb_width` px along the edge."""
+    albedo = np.where((beyond > 0)[..., None], other, albedo)
+    if kerb_width > 0:
+        albedo[(beyond > 0) & (beyond < kerb_width)] = kerb_tone
+    return albedo
 
 
 def _borders(albedo: np.ndarray, layout: Layout, rng: np.random.Generator, indoor: bool) -> np.ndarray:
-    """Beyond parallel slots: a kerb and the pavement or verge behind it (a wall indoors)."""
+    """Ground zones: behind parallel slots a kerb and the pavement or verge (a wall indoors);
+    sometimes perpendicular slots paved apart from the lane; a verge on a side without slots."""
     for row in layout.rows:
-        if row.kind != SLOT_PARALLEL or rng.random() < 0.3:
-            continue
-        beyond = _far_side(row, SEPARATOR_LENGTH[row.kind] + rng.uniform(2, 30))
-        kind = "kerb" if indoor else BORDERS[int(rng.integers(len(BORDERS)))]
-        other = _ground(rng, kind) * (0.5 if indoor else 1.0)
-        kerb = (beyond > 0) & (beyond < rng.uniform(10, 22))
-        albedo = np.where((beyond > 0)[..., None], other, albedo)
-        albedo[kerb] = np.clip(albedo[kerb] * 0 + rng.uniform(0.55, 0.8), 0, 1)
+        normal = np.array([row.entrance[1], -row.entrance[0]])
+        if row.kind == SLOT_PARALLEL and rng.random() < 0.7:
+            depth = SEPARATOR_LENGTH[row.kind] + rng.uniform(2, 30)
+            kind = "kerb" if indoor else BORDERS[int(rng.integers(len(BORDERS)))]
+            other = _ground(rng, kind) * (0.5 if indoor else 1.0)
+            albedo = _zone(albedo, _beyond(row.xy[0] + normal * depth, normal), other, rng.uniform(10, 22),
+                           rng.uniform(0.55, 0.8))
+        elif row.kind != SLOT_PARALLEL and not indoor and rng.random() < 0.3:
+            # The slots start a little beyond the painted entrance line.
+            other = _ground(rng, ("tiles", "brick", "concrete")[int(rng.integers(3))])
+            albedo = _zone(albedo, _beyond(row.xy[0] + normal * rng.uniform(8, 20), normal), other, 0.0, 0.0)
+    if len(layout.rows) == 1 and not indoor and rng.random() < 0.5:
+        row = layout.rows[0]
+        away = -np.array([row.entrance[1], -row.entrance[0]])  # the side opposite the slots
+        origin = CENTRE + away * rng.uniform(110, 240)
+        other = _ground(rng, BORDERS[int(rng.integers(len(BORDERS)))])
+        albedo = _zone(albedo, _beyond(origin, away), other, rng.uniform(8, 20), rng.uniform(0.5, 0.8))
     return albedo
 
 
