@@ -1,1 +1,3 @@
-"""The ROS 2 adapter: message conversion (`messages`), parameters and the `LabclNode`."""
+"""The ROS 2 adapter: message builders (`messages`), the parameter table (`parameters`), frame
+statistics and /diagnostics (`diagnostics`), the `LabclNode` (`node`) and the added-latency
+measurement (`latency`)."""
