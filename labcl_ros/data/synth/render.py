@@ -283,22 +283,30 @@ def _inside_ego(point: np.ndarray, margin: float) -> bool:
 
 
 def _paint(albedo: np.ndarray, layout: Layout, rng: np.random.Generator) -> np.ndarray:
+    """Slot lines and distractor markings, worn; the markings often in another colour (PS2.0's
+    slot numbers are often yellow beside white lines)."""
     width = rng.uniform(6.0, 12.0)
-    mask = np.zeros((SIZE, SIZE), np.uint8)
-    _slot_markings(mask, layout, rng, width)
-    _distractors(mask, layout, rng, width)
-    coverage = cv2.GaussianBlur(mask, (0, 0), rng.uniform(0.6, 1.2)).astype(np.float32) / 255.0
-    # Wear: paint thins in patches and scratches but never vanishes at a junction entirely.
+    lines = np.zeros((SIZE, SIZE), np.uint8)
+    marks = np.zeros((SIZE, SIZE), np.uint8)
+    _slot_markings(lines, layout, rng, width)
+    _distractors(marks, layout, rng, width)
+    sigma = rng.uniform(0.6, 1.2)
+    # Wear: paint thins in patches and scratches but never vanishes entirely.
     wear = np.clip(rng.uniform(0.85, 1.3) + 0.55 * _fractal(rng, (6, 20, 70))[..., 0], 0.35, 1.0)
     wear *= np.clip(1.0 + 0.35 * _grain(rng)[..., 0] * rng.uniform(0.2, 1.0), 0, 1)
-    coverage *= wear * rng.uniform(0.75, 1.0)
+    wear *= rng.uniform(0.75, 1.0)
+    line_color = _paint_color(rng)
+    mark_color = line_color if rng.random() < 0.6 else _paint_color(rng)
+    for mask, color in ((lines, line_color), (marks, mark_color)):
+        alpha = (cv2.GaussianBlur(mask, (0, 0), sigma).astype(np.float32) * (wear / 255.0))[..., None]
+        albedo = albedo + alpha * (color - albedo)
+    return albedo
+
+
+def _paint_color(rng: np.random.Generator) -> np.ndarray:
     if rng.random() < 0.78:
-        color = np.array([0.90, 0.92, 0.93]) * rng.uniform(0.85, 1.05)
-    else:
-        color = np.array([0.10, 0.70, 0.88]) * rng.uniform(0.8, 1.05)
-    color = color.astype(np.float32)
-    alpha = coverage[..., None]
-    return albedo * (1 - alpha) + alpha * color
+        return (np.array([0.90, 0.92, 0.93]) * rng.uniform(0.85, 1.05)).astype(np.float32)
+    return (np.array([0.10, 0.70, 0.88]) * rng.uniform(0.8, 1.05)).astype(np.float32)
 
 
 def _beyond(origin: np.ndarray, normal: np.ndarray) -> np.ndarray:
@@ -344,11 +352,21 @@ CAR_COLORS = ((0.85, 0.86, 0.88), (0.08, 0.08, 0.09), (0.45, 0.46, 0.48), (0.15,
               (0.70, 0.70, 0.72), (0.25, 0.50, 0.25), (0.20, 0.30, 0.45), (0.20, 0.65, 0.85))
 
 
+def _stretched(footprint: np.ndarray, stretch: float) -> np.ndarray:
+    """The around-view projection lays anything tall far out along the rays from the cameras:
+    the hull of a footprint and its copy pushed outward (cv2 shifted points)."""
+    return cv2.convexHull(_pixels(np.concatenate([footprint, CENTRE + (footprint - CENTRE) * stretch])))
+
+
+def _hides_a_junction(hull: np.ndarray, labelled: np.ndarray, margin: float = 14.0) -> bool:
+    contour = hull.astype(np.float32) / SCALE
+    return any(cv2.pointPolygonTest(contour, (float(x), float(y)), True) > -margin for x, y in labelled)
+
+
 def _parked_cars(albedo: np.ndarray, shade: np.ndarray, layout: Layout, rng: np.random.Generator,
                  sun: np.ndarray) -> None:
-    """Cars in some slots. The around-view projection lays a car's body far out along the rays
-    from the cameras, so a parked car is its footprint stretched radially into a large blob.
-    A car that would hide a labelled junction stays away."""
+    """Cars in some slots, each its footprint stretched radially into a large blob; a car that
+    would hide a labelled junction stays away."""
     labelled = layout.xy - 0.5
     occupancy = rng.uniform(0.1, 0.6)
     for row in layout.rows:
@@ -367,14 +385,36 @@ def _parked_cars(albedo: np.ndarray, shade: np.ndarray, layout: Layout, rng: np.
             side = np.array([axis[1], -axis[0]])
             footprint = centre + np.array([[0.5, 0.5], [0.5, -0.5], [-0.5, -0.5], [-0.5, 0.5]]) @ np.stack(
                 [axis * length, side * width])
-            body = np.concatenate([footprint, CENTRE + (footprint - CENTRE) * rng.uniform(1.5, 2.8)])
-            hull = cv2.convexHull(_pixels(body))
-            contour = hull.astype(np.float32) / SCALE
-            clearance = [cv2.pointPolygonTest(contour, (float(x), float(y)), True) for x, y in labelled]
-            if clearance and max(clearance) > -14:
+            hull = _stretched(footprint, rng.uniform(1.5, 2.8))
+            if _hides_a_junction(hull, labelled):
                 continue
             _car_shadow(shade, footprint, sun)
             _draw_car(albedo, hull, footprint, rng)
+
+
+def _pillars(albedo: np.ndarray, layout: Layout, rng: np.random.Generator) -> None:
+    """Indoor columns at the far corners of some slots, stretched like everything tall."""
+    labelled = layout.xy - 0.5
+    tone = rng.uniform(0.45, 0.8)
+    for row in layout.rows:
+        depth = SEPARATOR_LENGTH[row.kind] + rng.uniform(10, 40)
+        for p, sep in zip(row.xy, row.separator):
+            if rng.random() > 0.35:
+                continue
+            half = rng.uniform(25, 40)
+            corner = p + sep * (depth + half)
+            footprint = corner + half * np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]], np.float64)
+            hull = _stretched(footprint, rng.uniform(1.8, 3.0))
+            if np.linalg.norm(corner - CENTRE) > 480 or _hides_a_junction(hull, labelled):
+                continue
+            mask = np.zeros((SIZE, SIZE), np.uint8)
+            cv2.fillConvexPoly(mask, hull, 255, cv2.LINE_AA, SHIFT)
+            alpha = cv2.GaussianBlur(mask, (0, 0), 1.2).astype(np.float32)[..., None] / 255.0
+            # Painted columns often have a darker (yellow and black) foot.
+            foot = np.float32(tone * 0.5) if rng.random() < 0.5 else np.float32(tone)
+            color = np.where((np.hypot(XX - float(corner[0]), YY - float(corner[1])) < half * 1.6)[..., None],
+                             foot, np.float32(tone))
+            albedo += alpha * (color - albedo)
 
 
 def _car_shadow(shade: np.ndarray, footprint: np.ndarray, sun: np.ndarray) -> None:
@@ -572,6 +612,8 @@ def paint_scene(layout: Layout, rng: np.random.Generator) -> np.ndarray:
     sun_angle = rng.uniform(0, 2 * np.pi)
     sun = np.array([np.cos(sun_angle), np.sin(sun_angle)])
     _parked_cars(albedo, shade, layout, rng, sun)
+    if indoor:
+        _pillars(albedo, layout, rng)
     night = not indoor and rng.random() < 0.18
     if not indoor and not night and rng.random() < 0.35:
         _building_shadow(shade, rng)
