@@ -470,3 +470,23 @@ def test_known_slot_values_in_metres_and_pixels_through_dds(harness_factory) -> 
     (slot,) = [m for m in harness.slots[(100, 12345)].markers if m.ns == "slots"]
     np.testing.assert_allclose([(p.x, p.y) for p in slot.points],
                                [(3.0, 1.8), (3.0, -1.8), (-0.6, -1.8), (-0.6, 1.8), (3.0, 1.8)], atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("compressed", "remaps", "topic"),
+    [
+        (False, ["image:=/cam/avm/image_raw"], "/cam/avm/image_raw"),
+        (True, ["image:=/cam/avm/image_raw"], "/cam/avm/image_raw/compressed"),  # image_transport's way
+        (True, ["image/compressed:=/cam/jpeg"], "/cam/jpeg"),
+        (True, [], "/image/compressed"),
+    ],
+)
+def test_input_topic_follows_remapping(context, tiny_checkpoint, compressed, remaps, topic) -> None:
+    cli_args = ["--ros-args", *[arg for remap in remaps for arg in ("-r", remap)]]
+    node = LabclNode(context=context, cli_args=cli_args, parameter_overrides=[
+        Parameter("model_path", value=str(tiny_checkpoint)), Parameter("compressed", value=compressed)])
+    try:
+        assert node.input_topic == topic
+        assert any(name == topic for name, _ in node.get_subscriber_names_and_types_by_node("labcl_node", "/"))
+    finally:
+        node.destroy_node()
