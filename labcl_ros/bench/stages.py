@@ -30,12 +30,14 @@ from labcl_ros.structures import SHAPE_L, SHAPE_T, Junctions
 class Timing:
     median_ms: float
     p95_ms: float
+    # The fastest run: on a shared machine the closest figure to what a quiet one gives.
+    min_ms: float
     runs: int
 
     @classmethod
     def of(cls, seconds: Sequence[float]) -> Timing:
         values = np.asarray(seconds, dtype=np.float64) * 1e3
-        return cls(float(np.median(values)), float(np.percentile(values, 95)), len(values))
+        return cls(float(np.median(values)), float(np.percentile(values, 95)), float(values.min()), len(values))
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)

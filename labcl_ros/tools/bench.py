@@ -395,14 +395,13 @@ def format_report(report: dict[str, Any]) -> str:
         f"{report['image']['source']}, "
         f"{report['image']['junctions_found']} junctions found",
         "",
-        f"{'stage':28s} {'median ms':>10s} {'p95 ms':>10s}",
+        f"{'stage':28s} {'median ms':>10s} {'p95 ms':>10s} {'min ms':>10s}",
     ]
-    for name, timing in stages.items():
-        lines.append(f"{name:28s} {timing['median_ms']:10.3f} {timing['p95_ms']:10.3f}")
     messages = report["message_building_ms"]
-    if isinstance(messages, dict):
-        lines.append(f"{'message_building':28s} {messages['median_ms']:10.3f} {messages['p95_ms']:10.3f}")
-    else:
+    rows = {**stages, **({"message_building": messages} if isinstance(messages, dict) else {})}
+    for name, timing in rows.items():
+        lines.append(f"{name:28s} {timing['median_ms']:10.3f} {timing['p95_ms']:10.3f} {timing['min_ms']:10.3f}")
+    if not isinstance(messages, dict):
         lines.append(f"message_building             {messages}")
     fps, bound = report["fps"], report["forward_vs_matmul_bound"]
     by_batch = ", ".join(f"{k}: {v:.1f}" for k, v in fps["by_batch"].items())
@@ -421,9 +420,10 @@ def format_report(report: dict[str, Any]) -> str:
                      f"({row['decode_speedup']:.1f}x), slots {row['slots_vectorised_ms']:.3f} vs "
                      f"{row['slots_reference_ms']:.3f} ({row['slots_speedup']:.1f}x)")
     if report["ablation"]:
-        lines += ["", f"{'forward ablation':50s} {'median ms':>10s} {'p95 ms':>10s} {'max |diff|':>11s}"]
+        lines += ["", f"{'forward ablation':50s} {'median ms':>10s} {'p95 ms':>10s} {'min ms':>10s} "
+                      f"{'max |diff|':>11s}"]
         for row in report["ablation"]:
-            lines.append(f"{row['variant']:50s} {row['median_ms']:10.3f} {row['p95_ms']:10.3f} "
+            lines.append(f"{row['variant']:50s} {row['median_ms']:10.3f} {row['p95_ms']:10.3f} {row['min_ms']:10.3f} "
                          f"{row['max_abs_diff']:11.2e}")
     node = report["node"]
     if isinstance(node, str):

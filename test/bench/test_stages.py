@@ -13,6 +13,7 @@ def test_timing_summary_is_median_and_95th_percentile():
     timing = Timing.of([0.001 * k for k in range(1, 101)])  # 1 .. 100 ms
     assert timing.median_ms == pytest.approx(50.5)
     assert timing.p95_ms == pytest.approx(95.05)
+    assert timing.min_ms == pytest.approx(1.0)
     assert timing.runs == 100
 
 
@@ -37,7 +38,7 @@ def test_detector_stages_and_batches(tiny_checkpoint):
     image = np.random.default_rng(0).integers(0, 256, (200, 200, 3), dtype=np.uint8)
     stages = detector_stages(detector, image, runs=2, warmup=1)
     assert set(stages) == {"image_conversion", "preprocess", "forward", "decode", "slots", "detect"}
-    assert all(t.runs == 2 and 0 < t.median_ms <= t.p95_ms for t in stages.values())
+    assert all(t.runs == 2 and 0 < t.min_ms <= t.median_ms <= t.p95_ms for t in stages.values())
     fps = batch_throughput(detector, image, [1, 3], runs=2, warmup=0)
     assert set(fps) == {1, 3} and all(v > 0 for v in fps.values())
 
