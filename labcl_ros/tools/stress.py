@@ -1,0 +1,745 @@
+"""Stress the real `labcl_node` process over DDS: overload, soak and fuzzing.
+
+  python -m labcl_ros.tools.stress overload [--rate 100] [--duration 60]
+  python -m labcl_ros.tools.stress soak [--frames 10000] [--rate 30]
+  python -m labcl_ros.tools.stress fuzz [--cases 3000] [--transport raw|compressed|both]
+
+Each mode starts the node as its own process (the colcon-installed executable with `--node-command`,
+or `python -c 'labcl_ros.tools.node.main()'`), publishes images to it from this process, listens to
+its `junctions` and `/diagnostics`, samples its resident memory from /proc, and prints a summary
+(with `--json`, also writes it). Latency is measured from publishing a frame to receiving the
+junctions stamped with that frame's stamp. The tests in test/hardening run shortened forms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from labcl_ros.imaging import ImageDecodeError, decode_compressed, decode_raw, encode_compressed, encode_raw
+
+PROG = "python -m labcl_ros.tools.stress"
+NODE_NAME = "labcl_node"
+# A 20000 x 20000 JPEG header over a few hundred bytes: the decoder must refuse it unallocated.
+BOMB_SIDE = 20000
+
+
+class StressError(RuntimeError):
+    """The node could not be started or did not answer; the message says what happened."""
+
+
+# --- the node process ------------------------------------------------------------------------
+
+
+def default_node_command() -> list[str]:
+    """The node's `main()` in a fresh interpreter, exactly what the `labcl_node` executable runs."""
+    return [sys.executable, "-c", "import sys; from labcl_ros.tools.node import main; sys.exit(main())"]
+
+
+def read_rss_kb(pid: int) -> int | None:
+    """Resident memory of a process in kB, None once it has gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except (OSError, ValueError):
+        return None
+    return None
+
+
+@dataclass
+class NodeProcess:
+    """The real node in its own process, in namespace `namespace`, logging to `log_path`."""
+
+    command: list[str]
+    namespace: str
+    parameters: dict[str, object] = field(default_factory=dict)
+    log_path: Path | None = None
+    env: dict[str, str] | None = None
+    process: subprocess.Popen | None = None
+    rss_samples: list[tuple[float, int]] = field(default_factory=list)
+    _sampler: threading.Thread | None = None
+    _stop_sampling: threading.Event = field(default_factory=threading.Event)
+
+    def ros_arguments(self) -> list[str]:
+        args = ["--ros-args", "-r", f"__ns:={self.namespace}", "-r", f"__node:={NODE_NAME}"]
+        for name, value in self.parameters.items():
+            text = json.dumps(value) if isinstance(value, bool) else str(value)
+            args += ["-p", f"{name}:={text}"]
+        return args
+
+    def start(self) -> None:
+        if self.log_path is None:
+            self.log_path = Path(tempfile.mkstemp(prefix="labcl_node_", suffix=".log")[1])
+        log = self.log_path.open("wb")
+        self.process = subprocess.Popen(self.command + self.ros_arguments(), stdout=log, stderr=subprocess.STDOUT,
+                                        env=self.env, start_new_session=True)
+        log.close()
+        self._sampler = threading.Thread(target=self._sample_rss, daemon=True)
+        self._sampler.start()
+
+    def _sample_rss(self) -> None:
+        while not self._stop_sampling.wait(0.25):
+            rss = read_rss_kb(self.pid)
+            if rss is not None:
+                self.rss_samples.append((time.perf_counter(), rss))
+
+    @property
+    def pid(self) -> int:
+        assert self.process is not None
+        return self.process.pid
+
+    def alive(self) -> bool:
+        return self.process is not None and self.process.poll() is None
+
+    def rss_kb(self) -> int | None:
+        return read_rss_kb(self.pid)
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace") if self.log_path and self.log_path.exists() else ""
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 15.0) -> tuple[int | None, float]:
+        """Send `sig` and wait; (exit code, seconds to exit), the code None if it had to be killed."""
+        self._stop_sampling.set()
+        if self.process is None:
+            return None, 0.0
+        if self.process.poll() is not None:
+            return self.process.returncode, 0.0
+        start = time.perf_counter()
+        self.process.send_signal(sig)
+        try:
+            code = self.process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+            return None, time.perf_counter() - start
+        return code, time.perf_counter() - start
+
+
+# --- this process's side of DDS --------------------------------------------------------------
+
+
+def diagnostic_values(status: object) -> dict[str, str]:
+    return {item.key: item.value for item in status.values}  # type: ignore[attr-defined]
+
+
+class Driver:
+    """An rclpy node that publishes frames to the node under test and collects its answers.
+
+    Each frame gets a unique stamp; an answer (a `junctions` cloud) is matched to its frame by
+    that stamp, which the node copies from the input header.
+    """
+
+    def __init__(self, namespace: str, compressed: bool = False, reliable: bool | None = True,
+                 name: str = "labcl_stress_driver", depth: int = 1) -> None:
+        """`reliable` None: no image publisher (another process publishes)."""
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import CompressedImage, Image, PointCloud2
+
+        self._owns_context = not rclpy.ok()
+        if self._owns_context:
+            rclpy.init(args=[])
+        self.namespace = namespace
+        self.compressed = compressed
+        self.node = rclpy.create_node(name, namespace=namespace)
+        self.image_type = CompressedImage if compressed else Image
+        self.topic = "image/compressed" if compressed else "image"
+        self._reliability = ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT
+        self._qos = QoSProfile
+        self._depth = depth
+        self.publisher = None if reliable is None else self._make_publisher()
+        self.lock = threading.Lock()
+        self.sent: dict[int, float] = {}  # stamp (ns) -> perf_counter at publishing
+        self.sent_order: list[int] = []
+        self.answers: dict[int, float] = {}  # stamp (ns) -> perf_counter at receiving
+        self.answer_order: list[int] = []
+        self.diagnostics: list[tuple[float, dict[str, str]]] = []
+        self._last_stamp = 0
+        self.node.create_subscription(PointCloud2, "junctions", self._on_junctions, QoSProfile(depth=100))
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, QoSProfile(depth=10))
+        self.executor = SingleThreadedExecutor(context=self.node.context)
+        self.executor.add_node(self.node)
+        self._spinner = threading.Thread(target=self.executor.spin, daemon=True)
+        self._spinner.start()
+
+    def _make_publisher(self):
+        return self.node.create_publisher(self.image_type, self.topic,
+                                          self._qos(depth=self._depth, reliability=self._reliability))
+
+    def set_publisher(self, reliable: bool | None) -> None:
+        """Drop the image publisher (it disappears from the graph) and, unless `reliable` is None,
+        create a new one with that reliability."""
+        from rclpy.qos import ReliabilityPolicy
+
+        if self.publisher is not None:
+            self.node.destroy_publisher(self.publisher)
+            self.publisher = None
+        if reliable is not None:
+            self._reliability = ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT
+            self.publisher = self._make_publisher()
+
+    def _on_junctions(self, cloud: object) -> None:
+        now = time.perf_counter()
+        stamp = cloud.header.stamp.sec * 1_000_000_000 + cloud.header.stamp.nanosec  # type: ignore[attr-defined]
+        with self.lock:
+            if stamp not in self.answers:
+                self.answers[stamp] = now
+                self.answer_order.append(stamp)
+
+    def _on_diagnostics(self, array: object) -> None:
+        now = time.perf_counter()
+        for status in array.status:  # type: ignore[attr-defined]
+            values = diagnostic_values(status)
+            if NODE_NAME in status.name or NODE_NAME in status.hardware_id or self.namespace in status.name:
+                with self.lock:
+                    self.diagnostics.append((now, values))
+
+    def next_stamp(self) -> int:
+        stamp = max(time.time_ns(), self._last_stamp + 1000)
+        self._last_stamp = stamp
+        return stamp
+
+    def publish(self, message: object, track: bool = True) -> int:
+        """Publish with a fresh stamp; returns the stamp."""
+        stamp = self.next_stamp()
+        message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp, 1_000_000_000)  # type: ignore
+        if track:
+            with self.lock:
+                self.sent[stamp] = time.perf_counter()
+                self.sent_order.append(stamp)
+        self.publisher.publish(message)
+        return stamp
+
+    def wait_for(self, condition: Callable[[], bool], timeout: float, poll: float = 0.02) -> bool:
+        deadline = time.perf_counter() + timeout
+        while time.perf_counter() < deadline:
+            if condition():
+                return True
+            time.sleep(poll)
+        return condition()
+
+    def answered(self, stamp: int) -> bool:
+        with self.lock:
+            return stamp in self.answers
+
+    def latest_diagnostics(self) -> dict[str, str]:
+        with self.lock:
+            return dict(self.diagnostics[-1][1]) if self.diagnostics else {}
+
+    def next_diagnostics(self, timeout: float = 5.0) -> dict[str, str]:
+        """The node's first /diagnostics values published after now (the node reports once a second)."""
+        now = time.perf_counter()
+        self.wait_for(lambda: bool(self.diagnostics) and self.diagnostics[-1][0] > now, timeout)
+        return self.latest_diagnostics()
+
+    def latencies_ms(self, stamps: Sequence[int]) -> np.ndarray:
+        with self.lock:
+            return np.array([(self.answers[s] - self.sent[s]) * 1e3 for s in stamps if s in self.answers and s in
+                             self.sent])
+
+    def reset(self) -> None:
+        with self.lock:
+            self.sent.clear()
+            self.sent_order.clear()
+            self.answers.clear()
+            self.answer_order.clear()
+
+    def close(self) -> None:
+        import rclpy
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        if self._owns_context and rclpy.ok():
+            rclpy.shutdown()
+
+
+# --- frames ------------------------------------------------------------------------------------
+
+
+def scene_image(size: int, seed: int = 0) -> np.ndarray:
+    """A grey ground with white parking lines, so the model has something to look at."""
+    rng = np.random.default_rng(seed)
+    image = np.full((size, size, 3), 70, np.uint8)
+    image += rng.integers(0, 20, image.shape, dtype=np.uint8)
+    step = size // 6
+    for k in range(1, 6):
+        cv2.line(image, (k * step, size // 8), (k * step, size // 3), (235, 235, 235), max(1, size // 100))
+        cv2.line(image, (k * step, 2 * size // 3), (k * step, 7 * size // 8), (235, 235, 235), max(1, size // 100))
+    cv2.line(image, (step, size // 3), (5 * step, size // 3), (235, 235, 235), max(1, size // 100))
+    return image
+
+
+def image_message(image: np.ndarray, encoding: str = "bgr8", frame_id: str = "camera") -> object:
+    from sensor_msgs.msg import Image
+
+    from labcl_ros.ros.messages import byte_array
+
+    step, data = encode_raw(image, encoding)
+    message = Image(height=image.shape[0], width=image.shape[1], encoding=encoding, is_bigendian=0, step=step)
+    message.header.frame_id = frame_id
+    message.data = byte_array(data)
+    return message
+
+
+def compressed_message(data: bytes, fmt: str = "jpeg", frame_id: str = "camera") -> object:
+    from sensor_msgs.msg import CompressedImage
+
+    from labcl_ros.ros.messages import byte_array
+
+    message = CompressedImage(format=fmt)
+    message.header.frame_id = frame_id
+    message.data = byte_array(data)
+    return message
+
+
+def good_message(image: np.ndarray, compressed: bool) -> object:
+    return compressed_message(encode_compressed(image, "jpeg")) if compressed else image_message(image)
+
+
+@dataclass(frozen=True)
+class BadCase:
+    """One malformed message: which field is wrong, and the message fields."""
+
+    kind: str
+    fields: dict
+
+    def message(self) -> object:
+        if "format" in self.fields:
+            return compressed_message(self.fields["data"], self.fields["format"])
+        from sensor_msgs.msg import Image
+
+        from labcl_ros.ros.messages import byte_array
+
+        message = Image(height=self.fields["height"], width=self.fields["width"], encoding=self.fields["encoding"],
+                        is_bigendian=self.fields["is_bigendian"], step=self.fields["step"])
+        message.header.frame_id = "fuzz"
+        message.data = byte_array(self.fields["data"])
+        return message
+
+    def refused_locally(self) -> bool:
+        """Whether the shared decoder refuses this case (the generator keeps only those)."""
+        try:
+            if "format" in self.fields:
+                decode_compressed(self.fields["data"], self.fields["format"])
+            else:
+                f = self.fields
+                decode_raw(f["encoding"], f["height"], f["width"], f["step"], f["data"], bool(f["is_bigendian"]))
+        except ImageDecodeError:
+            return True
+        return False
+
+
+UINT32_MAX = 2**32 - 1
+RAW_KINDS = ("unknown_encoding", "mismatched_encoding", "zero_width", "zero_height", "width_too_large",
+             "height_too_large", "step_too_small", "step_huge", "data_truncated", "data_empty", "8k_header_only")
+COMPRESSED_KINDS = ("garbage", "magic_then_garbage", "truncated_header", "format_mismatch", "unsupported_format",
+                    "empty", "bomb_header", "compressed_depth")
+
+
+def _raw_case(kind: str, rng: np.random.Generator) -> BadCase:
+    height, width = int(rng.integers(1, 48)), int(rng.integers(1, 48))
+    encoding = str(rng.choice(["mono8", "bgr8", "rgb8", "bgra8", "rgba8"]))
+    channels = {"mono8": 1, "bgr8": 3, "rgb8": 3, "bgra8": 4, "rgba8": 4}[encoding]
+    step = width * channels + int(rng.integers(0, 8))
+    data = rng.integers(0, 256, step * height, dtype=np.uint8).tobytes()
+    fields = dict(encoding=encoding, height=height, width=width, step=step, data=data,
+                  is_bigendian=int(rng.integers(0, 2)))
+    if kind == "unknown_encoding":
+        fields["encoding"] = str(rng.choice(["", "bgr16", "mono16", "32FC1", "yuv422", "bayer_rggb8", "BGR8",
+                                             "jpeg", "rgb8 ", "8UC3", "nv12"]))
+    elif kind == "mismatched_encoding":
+        # Data sized for mono8 with padding-free rows, labelled as a 3 or 4 channel encoding.
+        fields.update(encoding=str(rng.choice(["bgr8", "rgb8", "bgra8", "rgba8"])), step=width,
+                      data=bytes(width * height))
+    elif kind == "zero_width":
+        fields["width"] = 0
+    elif kind == "zero_height":
+        fields["height"] = 0
+    elif kind == "width_too_large":
+        fields["width"] = int(rng.integers(step // channels + 1, UINT32_MAX // 4))
+    elif kind == "height_too_large":
+        fields["height"] = height + int(rng.integers(1, 10_000))
+    elif kind == "step_too_small":
+        fields["step"] = int(rng.integers(0, width * channels))
+    elif kind == "step_huge":
+        fields["step"] = int(rng.choice([UINT32_MAX, 2**31, step * 1000]))
+    elif kind == "data_truncated":
+        fields["data"] = data[: int(rng.integers(0, len(data)))]
+    elif kind == "data_empty":
+        fields["data"] = b""
+    elif kind == "8k_header_only":
+        fields.update(encoding="bgr8", height=4320, width=7680, step=7680 * 3, data=data[:4096])
+    return BadCase(kind, fields)
+
+
+def _compressed_case(kind: str, rng: np.random.Generator, samples: dict[str, bytes]) -> BadCase:
+    jpeg, png = samples["jpeg"], samples["png"]
+    if kind == "garbage":
+        data, fmt = rng.integers(0, 256, int(rng.integers(1, 2000)), dtype=np.uint8).tobytes(), "jpeg"
+    elif kind == "magic_then_garbage":
+        magic = b"\xff\xd8\xff" if rng.random() < 0.5 else b"\x89PNG\r\n\x1a\n"
+        data, fmt = magic + rng.integers(0, 256, int(rng.integers(0, 500)), dtype=np.uint8).tobytes(), ""
+    elif kind == "truncated_header":
+        source = jpeg if rng.random() < 0.5 else png
+        data, fmt = source[: int(rng.integers(3, 40))], ""
+    elif kind == "format_mismatch":
+        data, fmt = (jpeg, "png") if rng.random() < 0.5 else (png, "bgr8; jpeg compressed bgr8")
+    elif kind == "unsupported_format":
+        data, fmt = jpeg, str(rng.choice(["tiff", "webp", "bmp", "h264"]))
+    elif kind == "empty":
+        data, fmt = b"", "jpeg"
+    elif kind == "bomb_header":
+        data, fmt = samples["bomb"], "jpeg"
+    else:
+        data, fmt = png, "16UC1; compressedDepth png"
+    return BadCase(kind, dict(data=data, format=fmt))
+
+
+def bad_cases(count: int, compressed: bool, seed: int = 0) -> list[BadCase]:
+    """`count` malformed messages, every kind in turn, each one refused by the shared decoder."""
+    rng = np.random.default_rng(seed)
+    kinds = COMPRESSED_KINDS if compressed else RAW_KINDS
+    samples = {codec: encode_compressed(scene_image(32, seed), codec) for codec in ("jpeg", "png")}
+    bomb = bytearray(samples["jpeg"])
+    sof = bomb.find(b"\xff\xc0")
+    bomb[sof + 5:sof + 9] = BOMB_SIDE.to_bytes(2, "big") * 2
+    samples["bomb"] = bytes(bomb)
+    cases: list[BadCase] = []
+    level = cv2.utils.logging.getLogLevel()
+    # OpenCV would log every refused buffer here; the node under test logs them anyway.
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    try:
+        while len(cases) < count:
+            kind = kinds[len(cases) % len(kinds)]
+            case = _compressed_case(kind, rng, samples) if compressed else _raw_case(kind, rng)
+            if case.refused_locally():
+                cases.append(case)
+    finally:
+        cv2.utils.logging.setLogLevel(level)
+    return cases
+
+
+# --- runs --------------------------------------------------------------------------------------
+
+
+def percentiles(values: np.ndarray) -> dict[str, float | None]:
+    if len(values) == 0:
+        return {"p50": None, "p95": None, "p99": None, "max": None}
+    p50, p95, p99 = np.percentile(values, [50, 95, 99])
+    return {"p50": round(float(p50), 2), "p95": round(float(p95), 2), "p99": round(float(p99), 2),
+            "max": round(float(values.max()), 2)}
+
+
+# Counters of the node's /diagnostics status (labcl_ros.ros.diagnostics); rejects also per reason.
+COUNTERS = ("frames_received", "frames_processed", "frames_dropped", "frames_rejected")
+
+
+def counters(values: dict[str, str]) -> dict[str, int]:
+    return {key: int(value) for key, value in values.items() if key in COUNTERS or key.startswith("rejected_")}
+
+
+def counter_change(before: dict[str, str], after: dict[str, str]) -> dict[str, int]:
+    old, new = counters(before), counters(after)
+    return {key: value - old.get(key, 0) for key, value in new.items()}
+
+
+@dataclass
+class RunOptions:
+    command: list[str]
+    model: str | None
+    size: int = 600
+    compressed: bool = False
+    reliable: bool = True
+    device: str = "cpu"
+    extra_parameters: dict[str, object] = field(default_factory=dict)
+    startup_timeout: float = 120.0
+    warmup_s: float = 2.0
+    log_dir: Path | None = None
+    env: dict[str, str] | None = None  # the node's environment (default: this one's)
+
+
+@contextmanager
+def running_node(options: RunOptions, compressed: bool | None = None, namespace: str | None = None,
+                 depth: int = 1) -> Iterator[tuple[NodeProcess, Driver]]:
+    """The node process and a driver talking to it, with the node answering its first frame."""
+    compressed = options.compressed if compressed is None else compressed
+    namespace = namespace or f"/stress_{os.getpid()}_{int(time.time() * 1000) % 100000}"
+    parameters: dict[str, object] = {"device": options.device, "compressed": compressed}
+    if options.model:
+        parameters["model_path"] = options.model
+    parameters.update(options.extra_parameters)
+    log_path = None
+    if options.log_dir is not None:
+        options.log_dir.mkdir(parents=True, exist_ok=True)
+        log_path = options.log_dir / f"node{namespace.replace('/', '_')}.log"
+    node = NodeProcess(options.command, namespace, parameters, log_path, options.env)
+    node.start()
+    driver = Driver(namespace, compressed=compressed, reliable=options.reliable, depth=depth)
+    try:
+        wait_until_answering(node, driver, good_message(scene_image(options.size), compressed), options.startup_timeout)
+        yield node, driver
+    finally:
+        driver.close()
+        if node.alive():
+            node.stop(signal.SIGINT)
+
+
+def wait_until_answering(node: NodeProcess, driver: Driver, message: object, timeout: float) -> None:
+    """Publish a frame every quarter second until the node answers one (it is loading its model)."""
+    deadline = time.perf_counter() + timeout
+    while time.perf_counter() < deadline:
+        if not node.alive():
+            raise StressError(f"the node exited with code {node.process.returncode} during start-up:\n"
+                              f"{node.log()[-3000:]}")
+        stamp = driver.publish(message, track=False)
+        if driver.wait_for(lambda s=stamp: driver.answered(s), 0.25):
+            driver.reset()
+            return
+    raise StressError(f"the node did not answer within {timeout:.0f} s:\n{node.log()[-3000:]}")
+
+
+def publish_at_rate(driver: Driver, messages: Sequence[object], rate_hz: float, count: int | None = None,
+                    duration: float | None = None, node: NodeProcess | None = None) -> list[int]:
+    """Publish cycling through `messages` at `rate_hz` for `count` frames or `duration` seconds."""
+    period = 1.0 / rate_hz
+    stamps: list[int] = []
+    start = time.perf_counter()
+    k = 0
+    while (count is None or k < count) and (duration is None or time.perf_counter() - start < duration):
+        target = start + k * period
+        delay = target - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+        stamps.append(driver.publish(messages[k % len(messages)]))
+        k += 1
+        if node is not None and k % 50 == 0 and not node.alive():
+            raise StressError(f"the node died after {k} frames:\n{node.log()[-3000:]}")
+    return stamps
+
+
+def _rss_summary(node: NodeProcess, start: float, end: float) -> dict[str, float | None]:
+    window = [rss for t, rss in node.rss_samples if start <= t <= end]
+    if not window:
+        return {"rss_start_mb": None, "rss_end_mb": None, "rss_max_mb": None, "rss_growth_mb": None}
+    head = window[: max(1, len(window) // 10)]
+    tail = window[-max(1, len(window) // 10):]
+    start_kb, end_kb = float(np.median(head)), float(np.median(tail))
+    return {"rss_start_mb": round(start_kb / 1024, 1), "rss_end_mb": round(end_kb / 1024, 1),
+            "rss_max_mb": round(max(window) / 1024, 1), "rss_growth_mb": round((end_kb - start_kb) / 1024, 1)}
+
+
+def wait_until_quiet(driver: Driver, quiet_s: float = 0.5, limit_s: float = 15.0) -> None:
+    """Wait until no answer has arrived for `quiet_s` (at most `limit_s`)."""
+    deadline = time.perf_counter() + limit_s
+    while time.perf_counter() < deadline:
+        count = len(driver.answers)
+        time.sleep(quiet_s)
+        if len(driver.answers) == count:
+            return
+
+
+def stream(options: RunOptions, rate_hz: float, count: int | None, duration: float | None) -> dict:
+    """Publish good frames at `rate_hz`; latency, answers, drops and memory, start against end."""
+    frames = [good_message(scene_image(options.size, seed), options.compressed) for seed in range(4)]
+    with running_node(options) as (node, driver):
+        publish_at_rate(driver, frames, rate_hz, duration=options.warmup_s, node=node)  # caches, allocator
+        wait_until_quiet(driver)
+        driver.reset()
+        before = driver.next_diagnostics()
+        start = time.perf_counter()
+        stamps = publish_at_rate(driver, frames, rate_hz, count=count, duration=duration, node=node)
+        end = time.perf_counter()
+        # Answers still arriving after the last frame show what was queued; wait for them to stop.
+        wait_until_quiet(driver)
+        after = driver.next_diagnostics()
+        with driver.lock:
+            answered = [s for s in stamps if s in driver.answers]
+            after_last = sum(1 for s in answered if driver.answers[s] > end)
+            last = driver.answer_order[-1] if driver.answer_order else None
+        tenth = max(1, len(stamps) // 10)
+        return {
+            "rate_hz": rate_hz,
+            "duration_s": round(end - start, 2),
+            "image_size": options.size,
+            "transport": "compressed" if options.compressed else "raw",
+            "frames_sent": len(stamps),
+            "frames_answered": len(answered),
+            "answered_after_publishing_stopped": after_last,
+            # 0 when the very last frame sent was answered: the newest frame won.
+            "last_answer_frames_before_end": len(stamps) - 1 - stamps.index(last) if last in stamps else None,
+            "node_counters": counter_change(before, after),
+            "latency_ms": percentiles(driver.latencies_ms(answered)),
+            "latency_first_tenth_ms": percentiles(driver.latencies_ms(stamps[:tenth])),
+            "latency_last_tenth_ms": percentiles(driver.latencies_ms(stamps[-tenth:])),
+            **_rss_summary(node, start, end),
+            "node_alive": node.alive(),
+            "node_diagnostics": after,
+        }
+
+
+def fuzz(options: RunOptions, cases: int, rate_hz: float, good_after: int = 5, seed: int = 0) -> dict:
+    """Publish `cases` malformed messages (of `options.compressed`'s type) with a good frame every
+    100, then `good_after` good frames one by one; report what was answered and counted."""
+    generated = bad_cases(cases, options.compressed, seed)
+    good = good_message(scene_image(options.size), options.compressed)
+    with running_node(options, depth=50) as (node, driver):
+        before = driver.next_diagnostics()
+        good_during: list[int] = []
+        start = time.perf_counter()
+        for k, case in enumerate(generated):
+            if k % 100 == 50:
+                good_during.append(driver.publish(good))
+            driver.publish(case.message(), track=False)
+            delay = start + (k + 1) / rate_hz - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            if k % 200 == 0 and not node.alive():
+                break
+        alive_after_fuzz = node.alive()
+        good_after_stamps = []
+        for _ in range(good_after):
+            stamp = driver.publish(good)
+            driver.wait_for(lambda s=stamp: driver.answered(s), 10.0)
+            good_after_stamps.append(stamp)
+        after = driver.next_diagnostics()
+        with driver.lock:
+            answers_to_bad = sum(1 for stamp in driver.answer_order if stamp not in driver.sent)
+        return {
+            "transport": "compressed" if options.compressed else "raw",
+            "bad_sent": len(generated),
+            "kinds": sorted({c.kind for c in generated}),
+            "node_alive_after_fuzz": alive_after_fuzz and node.alive(),
+            "good_sent_during": len(good_during),
+            "good_answered_during": sum(driver.answered(s) for s in good_during),
+            "good_sent_after": good_after,
+            "good_answered_after": sum(driver.answered(s) for s in good_after_stamps),
+            "answers_to_bad_frames": answers_to_bad,
+            "node_counters": counter_change(before, after),
+            "node_diagnostics": after,
+        }
+
+
+def publish_forever(namespace: str, size: int, rate_hz: float, compressed: bool, reliable: bool,
+                    frames: int | None) -> None:
+    """Play synthetic frames into `namespace`/image at `rate_hz` (a stand-in camera driver)."""
+    driver = Driver(namespace, compressed=compressed, reliable=reliable, name="labcl_stress_camera")
+    try:
+        messages = [good_message(scene_image(size, seed), compressed) for seed in range(4)]
+        stamps = publish_at_rate(driver, messages, rate_hz, count=frames)
+        print(f"published {len(stamps)} frames", flush=True)
+    finally:
+        driver.close()
+
+
+# --- command line ------------------------------------------------------------------------------
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG, description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Set ROS_DOMAIN_ID to keep the run away from other ROS graphs.")
+    sub = parser.add_subparsers(dest="mode", required=True)
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--model", help="checkpoint for the node (default: the node's shipped model)")
+    common.add_argument("--size", type=int, default=600, help="square frame size in pixels (default 600)")
+    common.add_argument("--compressed", action="store_true", help="publish sensor_msgs/CompressedImage (JPEG)")
+    common.add_argument("--best-effort", action="store_true", help="publish best effort instead of reliable")
+    common.add_argument("--device", default="cpu", help="the node's device parameter (default cpu)")
+    common.add_argument("--param", action="append", default=[], metavar="NAME:=VALUE",
+                        help="extra node parameter, repeatable")
+    common.add_argument("--node-command", help="command that starts the node, e.g. the colcon-installed "
+                                               "lib/labcl_ros/labcl_node (default: this Python)")
+    common.add_argument("--json", type=Path, help="also write the summary as JSON to this file")
+    common.add_argument("--log-dir", type=Path, help="keep the node's log here")
+    common.add_argument("--warmup", type=float, default=2.0, help="seconds of frames before measuring (default 2)")
+    overload = sub.add_parser("overload", parents=[common], help="frames faster than the model: 100 Hz for a minute")
+    overload.add_argument("--rate", type=float, default=100.0)
+    overload.add_argument("--duration", type=float, default=60.0, help="seconds (default 60)")
+    soak = sub.add_parser("soak", parents=[common], help="many frames at camera rate: 10,000 at 30 Hz")
+    soak.add_argument("--rate", type=float, default=30.0)
+    soak.add_argument("--frames", type=int, default=10_000)
+    fuzz_parser = sub.add_parser("fuzz", parents=[common], help="malformed Image / CompressedImage messages")
+    fuzz_parser.add_argument("--cases", type=int, default=3000, help="malformed messages per transport")
+    fuzz_parser.add_argument("--rate", type=float, default=500.0, help="malformed messages per second")
+    fuzz_parser.add_argument("--transport", choices=["raw", "compressed", "both"], default="both")
+    fuzz_parser.add_argument("--seed", type=int, default=0)
+    publish = sub.add_parser("publish", help="only play synthetic frames into NAMESPACE/image (a stand-in camera)")
+    publish.add_argument("--namespace", required=True, help="the node's namespace, e.g. /car")
+    publish.add_argument("--size", type=int, default=600)
+    publish.add_argument("--rate", type=float, default=30.0)
+    publish.add_argument("--frames", type=int, help="stop after this many (default: until Ctrl-C)")
+    publish.add_argument("--compressed", action="store_true")
+    publish.add_argument("--best-effort", action="store_true")
+    return parser
+
+
+def _parameters(items: Sequence[str]) -> dict[str, object]:
+    parameters: dict[str, object] = {}
+    for item in items:
+        name, sep, value = item.partition(":=")
+        if not sep or not name:
+            raise StressError(f"--param '{item}' must look like NAME:=VALUE")
+        parameters[name] = value
+    return parameters
+
+
+def run(args: argparse.Namespace) -> dict:
+    if args.mode == "publish":
+        publish_forever(args.namespace, args.size, args.rate, args.compressed, not args.best_effort, args.frames)
+        return {}
+    command = shlex.split(args.node_command) if args.node_command else default_node_command()
+    options = RunOptions(command=command, model=args.model, size=args.size, compressed=args.compressed,
+                         reliable=not args.best_effort, device=args.device,
+                         extra_parameters=_parameters(args.param), warmup_s=args.warmup, log_dir=args.log_dir)
+    if args.mode == "overload":
+        return {"mode": "overload", **stream(options, args.rate, count=None, duration=args.duration)}
+    if args.mode == "soak":
+        return {"mode": "soak", **stream(options, args.rate, count=args.frames, duration=None)}
+    results = {}
+    for transport in (["raw", "compressed"] if args.transport == "both" else [args.transport]):
+        options.compressed = transport == "compressed"
+        results[transport] = fuzz(options, args.cases, args.rate, seed=args.seed)
+    return {"mode": "fuzz", **results}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    try:
+        summary = run(args)
+    except StressError as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    if not summary:
+        return 0
+    text = json.dumps(summary, indent=2, default=str)
+    print(text)
+    if args.json:
+        args.json.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+

@@ -1,0 +1,279 @@
+"""The real `labcl_node` process (colcon-installed, started as `ros2 run` does) over real DDS in
+this session's isolated ROS_DOMAIN_ID: fuzzed frames, overload, a short soak, a camera that dies
+and comes back, bad parameters while frames flow, signals during inference, a missing GPU and
+untrusted model files. The figures (latency, memory) come from `labcl_ros.tools.stress`, which
+runs the minute-long and 10,000-frame forms; here no assertion depends on timing."""
+
+from __future__ import annotations
+
+import dataclasses
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from labcl_ros.tools.stress import (
+    COMPRESSED_KINDS,
+    RAW_KINDS,
+    NodeProcess,
+    RunOptions,
+    fuzz,
+    good_message,
+    publish_at_rate,
+    running_node,
+    scene_image,
+    stream,
+)
+
+# Every kind of bad frame the generator makes lands in one of these reject reasons of the node.
+RAW_REASONS = {"rejected_unsupported_encoding", "rejected_zero_size", "rejected_step_too_small",
+               "rejected_data_too_short"}
+COMPRESSED_REASONS = {"rejected_undecodable", "rejected_format_mismatch", "rejected_unsupported_format",
+                      "rejected_too_large"}
+
+
+def _accounted(counters: dict[str, int]) -> bool:
+    """Every frame the node received was processed, dropped for a newer one, or rejected."""
+    return counters["frames_received"] == (counters["frames_processed"] + counters["frames_dropped"]
+                                           + counters["frames_rejected"])
+
+
+@pytest.mark.parametrize("compressed", [False, True], ids=["raw", "compressed"])
+def test_fuzzed_frames_are_rejected_counted_and_the_node_keeps_answering(run_options: RunOptions,
+                                                                         compressed: bool) -> None:
+    run_options.compressed = compressed
+    result = fuzz(run_options, cases=1000, rate_hz=500.0, good_after=5)
+    counters = result["node_counters"]
+
+    assert result["kinds"] == sorted(COMPRESSED_KINDS if compressed else RAW_KINDS)
+    assert result["node_alive_after_fuzz"], result
+    assert result["good_answered_after"] == result["good_sent_after"], result
+    assert result["answers_to_bad_frames"] == 0, result
+    assert _accounted(counters), counters
+    # No malformed frame is ever processed: outputs come from the good frames only.
+    assert counters["frames_processed"] <= result["good_sent_during"] + result["good_sent_after"]
+    reasons = {key for key, count in counters.items() if key.startswith("rejected_") and count > 0}
+    assert reasons == (COMPRESSED_REASONS if compressed else RAW_REASONS), counters
+    assert counters["frames_rejected"] > 0
+
+
+def test_overload_drops_old_frames_instead_of_queueing(run_options: RunOptions, slow_checkpoint: Path) -> None:
+    """100 Hz into a model that manages about 10: newest frame wins, nothing piles up."""
+    run_options.model = str(slow_checkpoint)
+    result = stream(run_options, rate_hz=100.0, count=None, duration=2.5)
+    counters = result["node_counters"]
+
+    assert result["node_alive"]
+    assert counters["frames_dropped"] > counters["frames_processed"], result  # most frames were superseded
+    assert _accounted(counters), counters
+    # A queue would go on answering hundreds of stale frames after the stream ends; newest-wins
+    # leaves the frame in the forward pass and the one waiting (plus answers still in transit).
+    assert result["answered_after_publishing_stopped"] <= 5, result
+    assert result["last_answer_frames_before_end"] == 0, result  # the newest frame was the last one answered
+    print("overload (test form):", {k: result[k] for k in ("frames_sent", "frames_answered", "latency_ms",
+                                                            "rss_growth_mb")})
+
+
+def test_short_soak_answers_every_frame_with_flat_memory(run_options: RunOptions) -> None:
+    """150 camera-sized (600 x 600 bgr8, 1 MB) frames at camera rate. A node that kept every
+    frame would grow by 150 MB; the bound is half of that and far over allocator noise."""
+    run_options.size = 600
+    result = stream(run_options, rate_hz=30.0, count=150, duration=None)
+    counters = result["node_counters"]
+
+    assert result["node_alive"]
+    assert _accounted(counters) and counters["frames_rejected"] == 0, counters
+    assert result["frames_answered"] == counters["frames_processed"], result
+    assert result["frames_answered"] >= result["frames_sent"] // 2, result
+    assert result["rss_growth_mb"] is not None and result["rss_growth_mb"] < 75, result
+    print("soak (test form):", {k: result[k] for k in ("frames_sent", "frames_answered", "latency_first_tenth_ms",
+                                                        "latency_last_tenth_ms", "rss_growth_mb")})
+
+
+@pytest.fixture(scope="module")
+def shared_node(module_options: RunOptions):
+    """One node for the fault tests below, started with device:=cuda (on a machine without CUDA,
+    which the fallback test checks)."""
+    options = dataclasses.replace(module_options, device="cuda" if not torch.cuda.is_available() else "cpu")
+    with running_node(options) as (node, driver):
+        yield node, driver
+
+
+def _camera(namespace: str, reliable: bool, env: dict[str, str]) -> subprocess.Popen:
+    """A stand-in camera driver in its own process."""
+    command = [sys.executable, "-m", "labcl_ros.tools.stress", "publish", "--namespace", namespace,
+               "--size", "128", "--rate", "20"] + ([] if reliable else ["--best-effort"])
+    return subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def test_camera_process_dies_and_comes_back(shared_node, module_options: RunOptions) -> None:
+    """A reliable camera is killed outright, a best-effort one starts (the node must resubscribe
+    to hear it), dies too, then frames come from this process again."""
+    node, driver = shared_node
+    driver.set_publisher(None)
+    for reliable in (True, False):
+        before = len(driver.answer_order)
+        camera = _camera(driver.namespace, reliable, module_options.env)
+        try:
+            assert driver.wait_for(lambda b=before: len(driver.answer_order) >= b + 5, 60.0), (
+                f"no answers from a {'reliable' if reliable else 'best-effort'} camera:\n{node.log()[-2000:]}")
+        finally:
+            camera.kill()  # SIGKILL: no goodbye on the DDS graph
+            camera.wait()
+    assert "resubscribing" in node.log()
+    driver.set_publisher(True)
+    stamp = driver.publish(good_message(scene_image(128), False))
+    assert driver.wait_for(lambda: driver.answered(stamp), 30.0), node.log()[-2000:]
+    assert node.alive()
+
+
+BAD_PARAMETERS = [
+    ("decode.score_threshold", 1.5),  # out of range
+    ("decode.score_threshold", float("nan")),
+    ("decode.score_threshold", "high"),  # wrong type
+    ("decode.nms_distance", -0.1),
+    ("slots.perpendicular_min_sq", 0.5),  # larger than perpendicular_max_sq
+    ("geometry.metres_per_pixel", 0.0),
+    ("geometry.metres_per_pixel", float("inf")),
+    ("slots.depth_parallel_m", True),
+    ("model_path", "/tmp/other.pt"),  # read only
+    ("device", "cuda"),
+    ("compressed", True),
+    ("no_such_parameter", 1.0),
+]
+
+
+def _set(client, name: str, value) -> tuple[bool, str]:
+    from rclpy.parameter import Parameter
+
+    future = client.set_parameters([Parameter(name, value=value)])
+    deadline = time.perf_counter() + 20.0
+    while not future.done() and time.perf_counter() < deadline:
+        time.sleep(0.01)
+    assert future.done(), f"no answer to setting {name}"
+    result = future.result().results[0]
+    return result.successful, result.reason
+
+
+def test_bad_parameters_are_refused_while_frames_flow(shared_node, module_options: RunOptions) -> None:
+    from rclpy.parameter_client import AsyncParameterClient
+
+    node, driver = shared_node
+    driver.set_publisher(True)
+    client = AsyncParameterClient(driver.node, f"{driver.namespace}/labcl_node")
+    assert client.wait_for_services(timeout_sec=20.0)
+    frames = [good_message(scene_image(128, seed), False) for seed in range(2)]
+    answers_before = len(driver.answer_order)
+    done = threading.Event()
+
+    def stream_until_done() -> None:
+        while not done.is_set():
+            publish_at_rate(driver, frames, 30.0, count=10)
+
+    streaming = threading.Thread(target=stream_until_done, daemon=True)
+    streaming.start()
+    refused = {}
+    try:
+        for _ in range(5):  # each bad value several times, interleaved with frames
+            for name, value in BAD_PARAMETERS:
+                ok, reason = _set(client, name, value)
+                assert not ok, f"{name} = {value!r} was accepted"
+                assert reason, f"{name} = {value!r} refused without a reason"
+                refused[name] = reason
+        ok, reason = _set(client, "decode.score_threshold", 0.3)
+        assert ok, reason
+    finally:
+        done.set()
+        streaming.join()
+
+    future = client.get_parameters(["decode.score_threshold", "slots.perpendicular_min_sq",
+                                    "geometry.metres_per_pixel", "model_path"])
+    assert driver.wait_for(future.done, 20.0)
+    values = [v.double_value if v.type == 3 else v.string_value for v in future.result().values]
+    assert values == [0.3, 0.044771278151623496, 10.0 / 600.0, module_options.model]
+    assert "perpendicular_max_sq" in refused["slots.perpendicular_min_sq"]
+    assert node.alive()
+    assert len(driver.answer_order) > answers_before
+    stamp = driver.publish(frames[0])
+    assert driver.wait_for(lambda: driver.answered(stamp), 20.0)
+    assert "Traceback" not in node.log()
+
+
+def test_sigint_and_sigterm_during_inference_exit_cleanly(run_options: RunOptions, slow_checkpoint: Path) -> None:
+    """Two nodes busy with 600 x 600 frames in a ~0.1 s forward pass: one gets SIGINT, the other
+    SIGTERM, while a frame is in flight. Both exit 0 with nothing but INFO in their logs."""
+    run_options.model = str(slow_checkpoint)
+    run_options.size = 600
+    frames = [good_message(scene_image(600), False)]
+    with running_node(run_options, namespace="/sigint") as (sigint_node, sigint_driver), \
+            running_node(run_options, namespace="/sigterm") as (sigterm_node, sigterm_driver):
+        feeders = [threading.Thread(target=publish_at_rate, args=(driver, frames, 30.0), kwargs={"duration": 1.5})
+                   for driver in (sigint_driver, sigterm_driver)]
+        for feeder in feeders:
+            feeder.start()
+        time.sleep(1.0)
+        assert sigint_node.alive() and sigterm_node.alive()
+        results = {}
+        for name, node, sig in (("SIGINT", sigint_node, signal.SIGINT), ("SIGTERM", sigterm_node, signal.SIGTERM)):
+            results[name] = (*node.stop(sig, timeout=20.0), node.log())
+        for feeder in feeders:
+            feeder.join()
+    for name, (code, seconds, log) in results.items():
+        print(f"{name}: exit code {code} after {seconds:.2f} s")
+        assert code == 0, (name, log[-2000:])
+        for bad in ("Traceback", "ERROR", "frame failed", "context is invalid"):
+            assert bad not in log, (name, log[-2000:])
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")
+def test_cuda_asked_for_but_missing_falls_back_to_the_cpu(shared_node) -> None:
+    node, driver = shared_node
+    assert "device:=cuda" in " ".join(node.ros_arguments())
+    assert driver.next_diagnostics()["device"] == "cpu"
+    log = node.log()
+    assert "CUDA is not available" in log and "running on the CPU" in log
+
+
+class _CreatesMarker:
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (str(self.marker), "w"))
+
+
+def test_the_node_refuses_to_start_with_one_clear_error(run_options: RunOptions, tmp_path: Path,
+                                                        tiny_checkpoint: Path) -> None:
+    """A missing model, a checkpoint with a pickled payload, a device name that is none: each a
+    process exiting 1 with one message (the three start side by side)."""
+    marker = tmp_path / "pwned"
+    payload = torch.load(tiny_checkpoint, weights_only=True)
+    payload["metadata"]["note"] = _CreatesMarker(marker)
+    evil = tmp_path / "evil.pt"
+    torch.save(payload, evil)
+    cases = {
+        "missing": ({"model_path": str(tmp_path / "absent.pt")}, "absent.pt: checkpoint file not found"),
+        "malicious": ({"model_path": str(evil)}, "evil.pt: refused, it holds pickled objects"),
+        "device_name": ({"model_path": str(tiny_checkpoint), "device": "gpu0"}, "device must be"),
+    }
+    run_options.log_dir.mkdir(parents=True, exist_ok=True)
+    nodes = {}
+    for name, (parameters, _) in cases.items():
+        nodes[name] = NodeProcess(run_options.command, f"/refuse_{name}", {"device": "cpu", **parameters},
+                                  run_options.log_dir / f"{name}.log", run_options.env)
+        nodes[name].start()
+    for name, (_, expected) in cases.items():
+        node = nodes[name]
+        try:
+            code = node.process.wait(90)
+        finally:
+            node.stop(signal.SIGKILL)
+        log = node.log()
+        assert code == 1, (name, log)
+        assert expected in log and "Traceback" not in log, (name, log)
+    assert not marker.exists()
