@@ -12,9 +12,6 @@ from labcl_ros.data.synth import generate_dataset
 from labcl_ros.model.network import ModelConfig
 from labcl_ros.training.config import AugmentConfig, LossConfig, TrainConfig
 
-NO_AUGMENTATION = AugmentConfig(rotation_deg=0.0, crop_scale=[1.0, 1.0], crop_ratio=[1.0, 1.0], blur_prob=0.0,
-                                erase_prob=0.0, brightness=0.0, contrast=0.0, saturation=0.0)
-
 
 def tiny_train_config(**changes) -> TrainConfig:
     """A light backbone at 128 px (G 8) with small projectors, on the CPU."""
@@ -32,6 +29,13 @@ def tiny_train_config(**changes) -> TrainConfig:
 @pytest.fixture
 def make_config() -> Callable[..., TrainConfig]:
     return tiny_train_config
+
+
+@pytest.fixture
+def no_augmentation() -> AugmentConfig:
+    """Views equal to the image (for overfitting)."""
+    return AugmentConfig(rotation_deg=0.0, crop_scale=[1.0, 1.0], crop_ratio=[1.0, 1.0], blur_prob=0.0,
+                         erase_prob=0.0, brightness=0.0, contrast=0.0, saturation=0.0)
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,64 @@
+"""`labcl_train` end to end on tiny configs: training, resume, the embedding plot, the ablation table,
+and one clear error (no traceback) for bad input."""
+
+from __future__ import annotations
+
+import yaml
+
+from labcl_ros.model.checkpoint import load_checkpoint
+from labcl_ros.tools.train import main
+
+
+def write_config(path, config) -> str:
+    path.write_text(yaml.safe_dump(config.to_dict()))
+    return str(path)
+
+
+def test_train_resume_and_plot_embeddings(make_config, synthetic_data, tmp_path, capsys) -> None:
+    config = write_config(tmp_path / "tiny.yaml", make_config(epochs=2))
+    out = tmp_path / "run"
+    common = ["--config", config, "--data", str(synthetic_data), "--out", str(out), "--no-progress"]
+    assert main([*common, "--epochs", "1", "--max-images", "3", "--seed", "4"]) == 0
+    assert load_checkpoint(out / "last.pt").training_state["epoch"] == 1
+    assert main([*common, "--max-images", "3", "--seed", "4", "--resume", str(out / "last.pt")]) == 0
+    checkpoint = load_checkpoint(out / "last.pt")
+    assert checkpoint.training_state["epoch"] == 2 and checkpoint.metadata["train_images"] == 3
+    assert checkpoint.metadata["train_config"]["seed"] == 4
+    assert (out / "log.csv").read_text().count("\n") == 3  # header and two epochs
+
+    figure = tmp_path / "figure7.png"
+    assert main(["--plot-embeddings", str(out / "last.pt"), "--data", str(synthetic_data), "--out", str(figure)]) == 0
+    assert figure.stat().st_size > 10_000
+    assert "junction cells" in capsys.readouterr().out
+
+
+def test_ablation_prints_the_five_rows(make_config, synthetic_data, tmp_path, capsys) -> None:
+    config = write_config(tmp_path / "tiny.yaml", make_config(epochs=1, max_images=2))
+    out = tmp_path / "ablation"
+    assert main(["--ablation", "--config", config, "--data", str(synthetic_data), "--out", str(out),
+                 "--no-progress"]) == 0
+    table = capsys.readouterr().out
+    for row in ("| baseline |", "| CL |", "| CL + hard negatives |", "| CL + attraction |",
+                "| CL + hard negatives + attraction |"):
+        assert row in table
+    assert (out / "ablation.md").is_file()
+    contrastive = load_checkpoint(out / "cl_attraction" / "last.pt").metadata["train_config"]["loss"]
+    assert contrastive["contrastive"] and contrastive["further_attraction"] and not contrastive["hard_negatives"]
+    assert not load_checkpoint(out / "baseline" / "last.pt").metadata["train_config"]["loss"]["contrastive"]
+
+
+def test_bad_input_gives_one_error_line(make_config, synthetic_data, tmp_path, capsys) -> None:
+    config = write_config(tmp_path / "tiny.yaml", make_config())
+    assert main(["--config", config, "--data", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
+    assert main(["--config", config, "--data", str(synthetic_data), "--out", str(tmp_path / "o"),
+                 "--batch-size", "0"]) == 2
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("loss: {temprature: 0.1}\n")
+    assert main(["--config", str(broken), "--data", str(synthetic_data), "--out", str(tmp_path / "o")]) == 2
+    not_a_checkpoint = tmp_path / "junk.pt"
+    not_a_checkpoint.write_bytes(b"junk")
+    assert main(["--config", config, "--data", str(synthetic_data), "--out", str(tmp_path / "o"),
+                 "--resume", str(not_a_checkpoint)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert "dataset folder not found" in err and "batch_size" in err and "temprature" in err and "junk.pt" in err

@@ -1,0 +1,72 @@
+"""Real (tiny) trainings: overfitting a few synthetic images, Ctrl-C, exact resume, checkpoints."""
+
+from __future__ import annotations
+
+import signal
+
+import torch
+
+from labcl_ros.model.checkpoint import load_checkpoint
+from labcl_ros.training.config import LossConfig
+from labcl_ros.training.trainer import Trainer
+
+
+def quiet(_: str) -> None:
+    pass
+
+
+def test_training_overfits_a_few_images(make_config, no_augmentation, overfit_data, tmp_path) -> None:
+    config = make_config(epochs=40, batch_size=4, lr=3e-3, augment=no_augmentation, lr_decay_at=[1.0],
+                         val_every=40)
+    trainer = Trainer(config, overfit_data, tmp_path, progress=False, log=quiet)
+    assert trainer.fit() == "finished"
+    losses = [row["loss"] for row in trainer.history]
+    assert sum(losses[-5:]) < 0.25 * sum(losses[:5]), losses
+    final = trainer.history[-1]
+    assert final["junction_recall"] >= 0.8 and final["junction_precision"] >= 0.8, final
+    assert final["slot_labels"] > 0 and final["slot_recall"] >= 0.5, final
+    for name in ("last.pt", "best.pt", "log.csv", "curves.png"):
+        assert (tmp_path / name).is_file()
+    checkpoint = load_checkpoint(tmp_path / "best.pt")
+    assert checkpoint.metadata["class_frequencies"]["id"][1] > 0
+    assert checkpoint.metadata["train_config"]["epochs"] == 40
+    assert checkpoint.training_state["epoch"] == 40
+
+
+def test_ctrl_c_writes_a_checkpoint_and_resume_continues_exactly(make_config, synthetic_data, tmp_path) -> None:
+    loss = LossConfig(bank_size=8, background_anchors=40)  # small banks fill and wrap; anchors are sampled
+    config = make_config(epochs=3, batch_size=2, loss=loss)
+
+    straight = Trainer(config, synthetic_data, tmp_path / "straight", progress=False, log=quiet)
+    straight.fit()
+
+    def press_ctrl_c(trainer: Trainer) -> None:
+        if trainer.global_step == 4:  # mid-epoch: 3 steps per epoch
+            signal.raise_signal(signal.SIGINT)
+
+    stopped = Trainer(config, synthetic_data, tmp_path / "split", progress=False, log=quiet,
+                      step_callback=press_ctrl_c)
+    assert stopped.fit() == "interrupted"
+    assert (stopped.epoch, stopped.step) == (1, 1)
+    state = load_checkpoint(tmp_path / "split" / "last.pt").training_state
+    assert (state["epoch"], state["step"], state["global_step"]) == (1, 1, 4)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+    resumed = Trainer(config, synthetic_data, tmp_path / "split", resume=tmp_path / "split" / "last.pt",
+                      progress=False, log=quiet)
+    assert resumed.fit() == "finished"
+    for (name, a), b in zip(straight.model.state_dict().items(), resumed.model.state_dict().values()):
+        assert torch.equal(a, b), name
+    assert torch.equal(straight.objective.bank_hard.entries(), resumed.objective.bank_hard.entries())
+    assert len(straight.objective.bank_junction) == 8
+    for a, b in zip(straight.history, resumed.history):
+        assert {k: v for k, v in a.items() if k != "seconds"} == {k: v for k, v in b.items() if k != "seconds"}
+
+
+def test_baseline_trains_one_view_without_contrastive_losses(make_config, synthetic_data, tmp_path) -> None:
+    config = make_config(epochs=1, loss=LossConfig(contrastive=False))
+    trainer = Trainer(config, synthetic_data, tmp_path, progress=False, log=quiet)
+    assert trainer.dataset.views == 1
+    trainer.fit()
+    assert set(trainer.history[0]) >= {"lc_id", "lc_sh", "reg"}
+    assert not {"cl_sh", "cl_id", "a_id"} & set(trainer.history[0])
