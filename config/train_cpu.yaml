@@ -1,7 +1,9 @@
 # The model we ship (labcl_light_synth.pt): the paper's losses and schedule on a light backbone
-# at 256 px, G 16, sized to train on two CPU cores in about an hour on synthetic data.
-#   labcl_synth --out data/synth --count 1500 --seed 1 --test-fraction 0.1
-#   labcl_train --config config/train_cpu.yaml --data data/synth --out runs/cpu
+# at 256 px, G 16, sized to train on two otherwise idle CPU cores in about an hour on synthetic
+# data: 1,000 training images x 16 epochs = 2,000 steps of 8 images (3 views each) at about
+# 1.5-1.8 s a step with 2 threads, plus about 5 s of validation per epoch.
+#   labcl_synth --out data/synth --count 1120 --seed 1 --test-fraction 0.1
+#   labcl_train --config config/train_cpu.yaml --data data/synth --out runs/cpu --threads 2
 model:
   backbone: light
   input_size: 256
@@ -11,7 +13,7 @@ model:
   projector_out: 128
   prototype_hidden: 256
 backbone_weights: null
-epochs: 20
+epochs: 16
 batch_size: 8
 lr: 1.0e-3
 lr_decay_at: [0.8, 0.9]
@@ -22,7 +24,7 @@ device: cpu
 amp: false
 cache_images: true
 cache_scale: 1.25
-max_images: null
+max_images: 1000
 max_val_images: 120
 loss:
   temperature: 0.1
@@ -32,7 +34,7 @@ loss:
   further_attraction: true
   hard_negative_fraction: 0.02
   bank_size: 256
-  background_anchors: null   # 8 x 2 x 256 = 4,096 cells: every cell fits
+  background_anchors: null   # every cell is contrasted (8 x 2 x 256 = 4,096 anchors), as in the paper
 augment:
   rotation_deg: 180.0
   crop_scale: [0.7, 1.0]
