@@ -133,6 +133,8 @@ class ImageBag:
         if info.msgtype not in IMAGE_TYPES:
             raise BagError(f"{self.path}: topic '{name}' has type {info.msgtype}; supported: "
                            f"{', '.join(IMAGE_TYPES)}")
+        if info.msgcount == 0:
+            raise BagError(f"{self.path}: topic '{name}' has no messages")
         self.topic, self.msgtype, self.frame_count = name, info.msgtype, info.msgcount
         self._image_connections = list(info.connections)
         labels = topics.get(LABEL_TOPIC)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,6 +43,10 @@ OUTPUT_TYPES = {
     DEBUG_IMAGE_TOPIC: "sensor_msgs/msg/Image",
 }
 DEFAULT_VIDEO_FPS = 10.0
+
+
+class ReplayStoppedError(RuntimeError):
+    """A stop was requested (Ctrl-C, SIGTERM); the output was discarded."""
 
 
 @dataclass
@@ -103,7 +107,10 @@ def check_outputs_free(options: ReplayOptions) -> None:
         raise BagError(f"the batch size must be at least 1, got {options.batch_size}")
 
 
-def replay(options: ReplayOptions, detector: Detector | None = None) -> ReplaySummary:
+def replay(options: ReplayOptions, detector: Detector | None = None,
+           stop_requested: Callable[[], bool] = lambda: False) -> ReplaySummary:
+    """`stop_requested` is polled before every frame: signal handlers set a flag rather than raise
+    into arbitrary code, so the half-written outputs are always removed (ReplayStoppedError)."""
     check_outputs_free(options)
     if detector is None:
         detector = Detector(options.model, options.config, options.device)
@@ -122,6 +129,8 @@ def replay(options: ReplayOptions, detector: Detector | None = None) -> ReplaySu
                     batch: list[Frame] = []
                     try:
                         for frame in bag.frames():
+                            if stop_requested():
+                                raise ReplayStoppedError(f"stopped after {summary.frames} frames")
                             batch.append(frame)
                             if len(batch) == options.batch_size:
                                 _process(batch, detector, out, outputs, summary, options)

@@ -39,14 +39,18 @@ class BagWriter:
         self._staging.mkdir()
         # The bag keeps its final name inside the staging folder: rosbag2 records file names in metadata.yaml.
         inner = self._staging / self.path.name
-        if storage == "ros1":
-            self.typestore = get_typestore(Stores.ROS1_NOETIC)
-            self._writer: Any = rosbag1.Writer(inner)
-        else:
-            self.typestore = get_typestore(Stores.ROS2_JAZZY)
-            self._writer = rosbag2.Writer(inner, version=rosbag2.Writer.VERSION_LATEST,
-                                          storage_plugin=_PLUGINS[storage])
-        self._writer.open()
+        try:
+            if storage == "ros1":
+                self.typestore = get_typestore(Stores.ROS1_NOETIC)
+                self._writer: Any = rosbag1.Writer(inner)
+            else:
+                self.typestore = get_typestore(Stores.ROS2_JAZZY)
+                self._writer = rosbag2.Writer(inner, version=rosbag2.Writer.VERSION_LATEST,
+                                              storage_plugin=_PLUGINS[storage])
+            self._writer.open()
+        except BaseException:  # not yet inside a `with`: nobody else would remove the staging folder
+            shutil.rmtree(self._staging, ignore_errors=True)
+            raise
         self._connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
 

@@ -73,8 +73,6 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format=f"{PROG}: %(levelname)s: %(message)s")
     if (args.make_bag is None) == (args.in_bag is None):
         parser.error("give either IN_BAG (replay) or --make-bag DIR")
-    # SIGTERM (`timeout`, `docker stop`) unwinds like Ctrl-C, so the half-written bag is removed.
-    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         return _make_bag(args) if args.make_bag is not None else _replay(args)
     except (BagError, ConfigError, CheckpointError, DeviceError, OSError) as exc:
@@ -83,12 +81,22 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; no output bag was written", file=sys.stderr)
         return 130
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
+class StopRequest:
+    """SIGINT and SIGTERM handler that only records the request; replay polls it between frames.
+    A second Ctrl-C stops at once."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    def __call__(self, signum: int, frame: object) -> None:
+        if self.signal is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signal = signum
+
+    def requested(self) -> bool:
+        return self.signal is not None
 
 
 def _make_bag(args: argparse.Namespace) -> int:
@@ -106,7 +114,7 @@ def _make_bag(args: argparse.Namespace) -> int:
 
 def _replay(args: argparse.Namespace) -> int:
     # Imported here so --help and --make-bag need neither torch nor rclpy.
-    from labcl_ros.bag.replay import ReplayOptions, replay
+    from labcl_ros.bag.replay import ReplayOptions, ReplayStoppedError, replay
     from labcl_ros.detector import default_model_path
     from labcl_ros.ros.parameters import NodeSettings, load_params_file
 
@@ -120,7 +128,16 @@ def _replay(args: argparse.Namespace) -> int:
         batch_size=args.batch_size, progress=not args.no_progress)
     if options.model is None and not default_model_path().is_file():
         raise BagError(f"the shipped model {default_model_path()} is missing; pass --model PATH")
-    summary = replay(options)
+    stop = StopRequest()
+    previous = {signum: signal.signal(signum, stop) for signum in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        summary = replay(options, stop_requested=stop.requested)
+    except ReplayStoppedError as exc:
+        print(f"{PROG}: {signal.Signals(stop.signal).name}: {exc}; no output bag was written", file=sys.stderr)
+        return 128 + stop.signal
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     print(summary.describe())
     return 1 if summary.broken else 0
 

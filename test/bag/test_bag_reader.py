@@ -102,6 +102,10 @@ def test_topic_choice(tmp_path: Path) -> None:
         bag.add_topic("/chatter", "std_msgs/msg/String")
     with pytest.raises(BagError, match="no sensor_msgs/Image or sensor_msgs/CompressedImage topic"):
         ImageBag(tmp_path / "none").open()
+    with BagWriter(tmp_path / "empty", "mcap") as bag:
+        bag.add_topic("/image", "sensor_msgs/msg/Image")
+    with pytest.raises(BagError, match="topic '/image' has no messages"):
+        ImageBag(tmp_path / "empty").open()
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3", "ros1"])

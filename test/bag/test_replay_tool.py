@@ -85,6 +85,24 @@ def test_errors_are_one_line(tmp_path: Path, bag_of, tiny_checkpoint: Path, caps
     assert usage.value.code == 2
 
 
+def test_no_decodable_frame_is_an_error(tmp_path: Path, tiny_checkpoint: Path,
+                                        capsys: pytest.CaptureFixture) -> None:
+    with BagWriter(tmp_path / "mono16", "mcap") as bag:
+        types = bag.typestore.types
+        bag.add_topic("/image", "sensor_msgs/msg/Image")
+        for k in range(2):
+            header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=k, nanosec=0),
+                                                  frame_id="cam")
+            message = types["sensor_msgs/msg/Image"](header=header, height=4, width=4, encoding="mono16",
+                                                     is_bigendian=0, step=8, data=np.zeros(32, np.uint8))
+            bag.write("/image", k + 1, bag.serialize(message, "sensor_msgs/msg/Image"))
+    assert main([str(tmp_path / "mono16"), "--out", str(tmp_path / "out"), "--model", str(tiny_checkpoint),
+                 "--no-progress"]) == 1
+    captured = capsys.readouterr()
+    assert "skipped 2 undecodable frames (first: frame 0: unsupported encoding 'mono16'" in captured.out
+    assert "no frame of /image could be decoded" in captured.err
+
+
 def test_broken_input_keeps_the_frames_and_says_so(tmp_path: Path, bag_of, tiny_checkpoint: Path,
                                                    capsys: pytest.CaptureFixture) -> None:
     broken = tmp_path / "broken"
@@ -100,9 +118,11 @@ def test_broken_input_keeps_the_frames_and_says_so(tmp_path: Path, bag_of, tiny_
     assert 0 < len(counts) < 4
 
 
-def test_sigterm_leaves_no_half_bag(tmp_path: Path, tiny_checkpoint: Path) -> None:
-    source = tmp_path / "long"
-    with BagWriter(source, "mcap") as bag:  # long enough that the signal lands mid-run
+@pytest.fixture(scope="module")
+def long_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """3000 small frames: long enough that a signal lands mid-run."""
+    source = tmp_path_factory.mktemp("long") / "long"
+    with BagWriter(source, "mcap") as bag:
         types = bag.typestore.types
         bag.add_topic("/image", "sensor_msgs/msg/Image")
         pixels = np.zeros(48 * 48 * 3, np.uint8)
@@ -112,15 +132,22 @@ def test_sigterm_leaves_no_half_bag(tmp_path: Path, tiny_checkpoint: Path) -> No
             message = types["sensor_msgs/msg/Image"](header=header, height=48, width=48, encoding="bgr8",
                                                      is_bigendian=0, step=144, data=pixels)
             bag.write("/image", (k + 1) * 1_000_000, bag.serialize(message, "sensor_msgs/msg/Image"))
+    return source
+
+
+@pytest.mark.parametrize("signum,code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_leaves_no_half_bag(tmp_path: Path, long_bag: Path, tiny_checkpoint: Path, signum: int,
+                                     code: int) -> None:
     out = tmp_path / "out"
-    process = subprocess.Popen([sys.executable, "-m", "labcl_ros.tools.replay", str(source), "--out", str(out),
+    process = subprocess.Popen([sys.executable, "-m", "labcl_ros.tools.replay", str(long_bag), "--out", str(out),
                                 "--model", str(tiny_checkpoint), "--no-progress"],
                                stderr=subprocess.PIPE, text=True, cwd=REPO_ROOT)
     deadline = time.monotonic() + 120
+    # The staging folder appears once the model is loaded, while frames are being written.
     while not list(tmp_path.glob(".out.partial-*")) and process.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
-    process.send_signal(signal.SIGTERM)
+    process.send_signal(signum)
     _, err = process.communicate(timeout=60)
-    assert process.returncode == 130, err
-    assert "interrupted; no output bag was written" in err
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["long"]
+    assert process.returncode == code, err
+    assert f"{signal.Signals(signum).name}: stopped after" in err and "no output bag was written" in err
+    assert list(tmp_path.iterdir()) == []
