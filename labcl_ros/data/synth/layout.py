@@ -46,7 +46,7 @@ MAX_LAYOUT_TRIES = 400
 UNPAIRED_ACCEPTANCE = 0.3
 # Some perpendicular rows paint each separator as a pair of lines this far apart (px), which
 # gives PS2.0's few close junction pairs (its closest are 40 px apart).
-PAIRED_SEPARATOR_SHARE = 0.05
+PAIRED_SEPARATOR_SHARE = 0.15
 PAIRED_GAP = (42.0, 60.0)
 
 
@@ -131,8 +131,8 @@ def _sample_row(rng: np.random.Generator, lane: np.ndarray, side: int) -> Row:
     t += rng.uniform(0.0, spacing) - t[count // 2]
     start = 0
     stop = count
-    starts_here = rng.random() < 0.19
-    ends_here = rng.random() < 0.26
+    starts_here = rng.random() < 0.22
+    ends_here = rng.random() < 0.30
     if starts_here:
         start = int(rng.integers(2, count // 2 + 2)) & ~int(paired)  # a paired row starts with a pair
     if ends_here:

@@ -124,7 +124,7 @@ def _cells(kind: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]
     return joints, table[cell_u, cell_v]
 
 
-GROUND_COLORS = {
+GROUND_COLORS = {  # BGR albedo choices per ground
     "asphalt": ((0.30, 0.31, 0.33), (0.27, 0.28, 0.30), (0.31, 0.32, 0.32)),
     "concrete": ((0.58, 0.62, 0.64), (0.55, 0.61, 0.67), (0.62, 0.64, 0.64), (0.50, 0.52, 0.53)),
     "epoxy": ((0.44, 0.52, 0.42), (0.55, 0.55, 0.52), (0.50, 0.47, 0.44), (0.38, 0.46, 0.54)),
