@@ -139,7 +139,9 @@ def _replay(args: argparse.Namespace) -> int:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
     print(summary.describe())
-    return 1 if summary.broken else 0
+    if summary.frames == 0:
+        print(f"{PROG}: error: no frame of {summary.topic} could be decoded", file=sys.stderr)
+    return 1 if summary.broken or summary.frames == 0 else 0
 
 
 if __name__ == "__main__":
