@@ -74,6 +74,11 @@ def set_rng_state(state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
+def _ignore_interrupts(_: int) -> None:
+    """Data-loader workers leave Ctrl-C to the main process, which finishes its step and saves."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _step_generator(seed: int, epoch: int, step: int) -> torch.Generator:
     value = int(np.random.SeedSequence([seed, epoch, step]).generate_state(1, dtype=np.uint64)[0] >> 1)
     return torch.Generator().manual_seed(value)
@@ -225,7 +230,8 @@ class Trainer:
         self.model.train()
         self.sampler.set_epoch(epoch, self.step * config.batch_size)
         loader = DataLoader(self.dataset, batch_size=config.batch_size, sampler=self.sampler,
-                            num_workers=config.workers, pin_memory=self.device.type == "cuda")
+                            num_workers=config.workers, pin_memory=self.device.type == "cuda",
+                            worker_init_fn=_ignore_interrupts if config.workers else None)
         total_steps = self.step + math.ceil(len(self.sampler) / config.batch_size)
         bar = tqdm(total=total_steps, initial=self.step, desc=f"epoch {epoch + 1}/{config.epochs}",
                    disable=not self.progress, dynamic_ncols=True, leave=True)
