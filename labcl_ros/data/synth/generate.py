@@ -74,7 +74,8 @@ def generate_dataset(out_dir: Path, count: int, seed: int, test_fraction: float 
     summary = SynthSummary(out_dir, 0, 0, 0, 0)
     bar = tqdm(total=count, desc="synth", unit="img", disable=not progress)
     if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        # One OpenCV thread per worker: the workers already fill the cores.
+        with ProcessPoolExecutor(max_workers=workers, initializer=cv2.setNumThreads, initargs=(1,)) as pool:
             results = pool.map(_write_one, jobs, chunksize=8)
             for result in results:
                 _add(summary, result)

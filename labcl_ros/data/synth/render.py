@@ -298,6 +298,8 @@ def _paint(albedo: np.ndarray, layout: Layout, rng: np.random.Generator) -> np.n
     line_color = _paint_color(rng)
     mark_color = line_color if rng.random() < 0.6 else _paint_color(rng)
     for mask, color in ((lines, line_color), (marks, mark_color)):
+        if not mask.any():
+            continue
         alpha = (cv2.GaussianBlur(mask, (0, 0), sigma).astype(np.float32) * (wear / 255.0))[..., None]
         albedo = albedo + alpha * (color - albedo)
     return albedo
