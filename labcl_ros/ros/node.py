@@ -77,6 +77,11 @@ class LabclNode(Node):
         for spec in PARAMETERS:
             self.declare_parameter(spec.name, spec.default, spec.descriptor())
         try:
+            # A misspelt name in a params file would otherwise be ignored without a word.
+            unknown = sorted(name for name in self._parameter_overrides if not self.has_parameter(name))
+            if unknown:
+                raise ConfigError(f"unknown parameter '{unknown[0]}' for {NODE_NAME} (from --params-file or -p; "
+                                  f"known: {', '.join(spec.name for spec in PARAMETERS)})")
             self._settings = settings_from_values(self._parameter_values())
             # CheckpointError / DeviceError at start: a node without its model must not run.
             self.detector = Detector(self._settings.model_path or None, self._settings.detector,
