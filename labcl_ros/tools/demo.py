@@ -80,8 +80,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM: unwinds like Ctrl-C, so the node is stopped too (not a KeyboardInterrupt, which
+    CPython may turn into a SIGINT exit status)."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         if args.frames < 1 or not args.rate > 0:
             raise DemoError("--frames must be at least 1 and --rate positive")
@@ -89,9 +99,11 @@ def main(argv: list[str] | None = None) -> int:
     except DemoError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Terminated) as exc:
         print(f"{PROG}: interrupted; the node was stopped", file=sys.stderr)
-        return 130
+        return 143 if isinstance(exc, Terminated) else 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 # Set-up ------------------------------------------------------------------------------------

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -120,6 +121,26 @@ def test_a_node_that_cannot_start_is_one_clear_error(tmp_path: Path, eager_check
     assert "labcl_node exited with code 1" in result.stderr and "truncated or not a checkpoint" in result.stderr
     assert "Traceback" not in result.stderr
     assert not (tmp_path / "demo" / "output_bag").exists()
+
+
+def test_sigterm_stops_the_node_too(tmp_path: Path, eager_checkpoint: Path) -> None:
+    process = subprocess.Popen([sys.executable, "-m", "labcl_ros.tools.demo", "--frames", "8", "--rate", "2",
+                                "--out", str(tmp_path / "demo"), "--model", str(eager_checkpoint)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env=dict(os.environ, PYTHONPATH=str(REPO_ROOT)))
+    node_pid = None
+    for line in process.stdout:  # stop it while it plays
+        node_pid = node_pid or next(iter(re.findall(r"started labcl_node \(pid (\d+)", line)), None)
+        if line.startswith("frame"):
+            break
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 143, err
+    assert "interrupted; the node was stopped" in err
+    assert node_pid is not None
+    with pytest.raises(ProcessLookupError):  # stopped and reaped by the demo
+        os.kill(int(node_pid), 0)
+    assert not (tmp_path / "demo" / "output_bag").exists()  # an unfinished recording is discarded
 
 
 def test_missing_model_is_one_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
