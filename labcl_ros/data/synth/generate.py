@@ -47,10 +47,14 @@ def _write_one(args: tuple[Path, int, int, float]) -> tuple[bool, int, int]:
     rng = scene_rng(seed, index)
     scene: Scene = render_scene(rng)
     testing = is_test_image(seed, index, test_fraction)
-    folder = out_dir / "testing" / "all" if testing else out_dir / "training"
+    test_dir, train_dir = out_dir / "testing" / "all", out_dir / "training"
+    folder, other = (test_dir, train_dir) if testing else (train_dir, test_dir)
     folder.mkdir(parents=True, exist_ok=True)
     quality = int(rng.integers(*JPEG_QUALITY_RANGE))
     name = scene_name(index)
+    # A rerun with another test fraction must not leave the image in both splits.
+    for suffix in (".jpg", ".json"):
+        (other / f"{name}{suffix}").unlink(missing_ok=True)
     ok, encoded = cv2.imencode(".jpg", scene.image, [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
         raise RuntimeError(f"JPEG encoding failed for {name}")

@@ -98,3 +98,12 @@ def test_images_and_split_do_not_depend_on_count_or_workers(dataset: Path, tmp_p
     reference = _files(dataset)
     for name, data in _files(fewer).items():
         assert reference[name] == data, name
+
+
+def test_a_rerun_with_another_split_moves_images_instead_of_copying(tmp_path: Path) -> None:
+    out = tmp_path / "ds"
+    generate_dataset(out, 6, seed=5, test_fraction=0.0, progress=False)
+    generate_dataset(out, 6, seed=5, test_fraction=0.5, progress=False)
+    training = {s.image_path.name for s in find_samples(out, "training").samples}
+    testing = {s.image_path.name for s in find_samples(out, "testing").samples}
+    assert testing and not training & testing and len(training | testing) == 6
