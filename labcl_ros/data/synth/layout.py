@@ -4,7 +4,7 @@ Rows of slots run along a lane through the image centre where the ego car stands
 on one side of the car with its slots opening away from it. Coordinates are continuous pixels
 (pixel i spans [i, i + 1]), so `normalised = pixel / 600` matches DMPR-PS's `(x - 0.5) / 600`.
 
-PS2.0 convention (labels/ps2_label_stats.md): e = b - a, n = e rotated by -90 degrees in image
+PS2.0 convention (../shared/ps2_label_stats.md): e = b - a, n = e rotated by -90 degrees in image
 coordinates points into the slot; a T points along its separator, an L at a along n, an L at b
 along a - b. The junction count per image is drawn from the PS2.0 histogram first and row layouts
 are drawn until one shows exactly that many junctions, so the count follows PS2.0 while the rows
@@ -41,7 +41,7 @@ SLANT_RANGE_DEG = (16.0, 21.0)
 # Separator length (px) per slot kind: 5 m deep perpendicular and slanted slots, 2.2 m parallel.
 SEPARATOR_LENGTH = {SLOT_PERPENDICULAR: 300.0, SLOT_PARALLEL: 132.0, SLOT_SLANTED: 300.0}
 MAX_LAYOUT_TRIES = 400
-# A layout whose images holds k junctions without a slot (with more than one junction) is kept
+# A layout whose image holds k junctions without a slot (with more than one junction) is kept
 # with probability UNPAIRED_ACCEPTANCE ** k, which brings the unpaired share to PS2.0's.
 UNPAIRED_ACCEPTANCE = 0.3
 # Some perpendicular rows paint each separator as a pair of lines this far apart (px), which
@@ -152,8 +152,8 @@ def _sample_row(rng: np.random.Generator, lane: np.ndarray, side: int) -> Row:
 
 
 def _visible(xy: np.ndarray) -> np.ndarray:
-    inside = np.all((xy >= LABEL_MIN) & (xy <= LABEL_MAX), axis=-1)
-    return inside
+    """Junctions inside the label window (the rest are painted, not labelled)."""
+    return np.all((xy >= LABEL_MIN) & (xy <= LABEL_MAX), axis=-1)
 
 
 def _in_ego_zone(xy: np.ndarray, margin: float) -> np.ndarray:
@@ -206,6 +206,8 @@ def _acceptable(rows: list[Row], xy: np.ndarray) -> bool:
 
 
 def sample_layout(rng: np.random.Generator) -> Layout:
+    """A random layout with PS2.0's junction count distribution (the closest found when no
+    layout in MAX_LAYOUT_TRIES has the drawn count, which practically never happens)."""
     counts = np.array(list(JUNCTION_COUNT_HISTOGRAM))
     weights = np.array(list(JUNCTION_COUNT_HISTOGRAM.values()), dtype=np.float64)
     target = int(rng.choice(counts, p=weights / weights.sum()))
