@@ -13,6 +13,8 @@ bank entry and both prototypes; its positives P(i) are the members of class y_i 
     L_Reg = 1/|J| sum_{i in J} (x_i - x^_i)^2 + (y_i - y^_i)^2 + (cos_i - cos^_i)^2 + (sin_i - sin^_i)^2   (5)
 
 A class missing from the minibatch still has its prototype (and bank), so every |P(i)| >= 1.
+Anchor i is left out of its own class's sum while n_y counts it, so L_CL can dip below zero
+once a class has gathered at its prototype.
 """
 
 from __future__ import annotations

@@ -67,6 +67,11 @@ def test_baseline_trains_one_view_without_contrastive_losses(make_config, synthe
     config = make_config(epochs=1, loss=LossConfig(contrastive=False))
     trainer = Trainer(config, synthetic_data, tmp_path, progress=False, log=quiet)
     assert trainer.dataset.views == 1
+    # No testing split: a seeded tenth of the training images (at least one) is held out.
+    assert trainer.splits.val_source == "held-out training"
+    assert (len(trainer.splits.train), len(trainer.splits.val)) == (5, 1)
+    held_out = trainer.splits.val[0].sample.image_path
+    assert held_out not in {item.sample.image_path for item in trainer.splits.train}
     trainer.fit()
     assert set(trainer.history[0]) >= {"lc_id", "lc_sh", "reg"}
     assert not {"cl_sh", "cl_id", "a_id"} & set(trainer.history[0])
