@@ -157,12 +157,13 @@ class ImageBag:
         if self._reader is None:
             raise BagError(f"{self.path}: the bag is not open")
         read = 0
-        # Labels share their image's log time, so one group of equal log times holds both.
+        # Labels share their image's log time, so one group of equal log times holds both; without
+        # labels every message is its own group (a bag of equal log times is not held in memory).
         group: list[tuple[Any, int, bytes]] = []
         messages = self._reader.messages(connections=self._image_connections + self._label_connections)
         try:
             for message in messages:
-                if group and message[1] != group[0][1]:
+                if group and (not self._label_connections or message[1] != group[0][1]):
                     for frame in self._frames_of(group, read):
                         read += 1
                         if frame is not None:

@@ -46,7 +46,11 @@ DEFAULT_VIDEO_FPS = 10.0
 
 
 class ReplayStoppedError(RuntimeError):
-    """A stop was requested (Ctrl-C, SIGTERM); the output was discarded."""
+    """A stop was requested (Ctrl-C, SIGTERM) after `frames` frames; the output was discarded."""
+
+    def __init__(self, frames: int) -> None:
+        super().__init__(f"stopped after {frames} frames")
+        self.frames = frames
 
 
 @dataclass
@@ -130,7 +134,7 @@ def replay(options: ReplayOptions, detector: Detector | None = None,
                     try:
                         for frame in bag.frames():
                             if stop_requested():
-                                raise ReplayStoppedError(f"stopped after {summary.frames} frames")
+                                raise ReplayStoppedError(summary.frames)
                             batch.append(frame)
                             if len(batch) == options.batch_size:
                                 _process(batch, detector, out, outputs, summary, options)

@@ -133,7 +133,8 @@ def _replay(args: argparse.Namespace) -> int:
     try:
         summary = replay(options, stop_requested=stop.requested)
     except ReplayStoppedError as exc:
-        print(f"{PROG}: {signal.Signals(stop.signal).name}: {exc}; no output bag was written", file=sys.stderr)
+        print(f"{PROG}: {signal.Signals(stop.signal).name} after {exc.frames} frames: interrupted; "
+              "no output bag was written", file=sys.stderr)
         return 128 + stop.signal
     finally:
         for signum, handler in previous.items():

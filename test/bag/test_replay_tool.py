@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 import signal
 import subprocess
@@ -149,5 +150,5 @@ def test_a_signal_leaves_no_half_bag(tmp_path: Path, long_bag: Path, tiny_checkp
     process.send_signal(signum)
     _, err = process.communicate(timeout=60)
     assert process.returncode == code, err
-    assert f"{signal.Signals(signum).name}: stopped after" in err and "no output bag was written" in err
+    assert re.search(rf"{signal.Signals(signum).name} after \d+ frames: interrupted; no output bag was written", err)
     assert list(tmp_path.iterdir()) == []
