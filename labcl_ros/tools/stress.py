@@ -3,6 +3,7 @@
   python -m labcl_ros.tools.stress overload [--rate 100] [--duration 60]
   python -m labcl_ros.tools.stress soak [--frames 10000] [--rate 30]
   python -m labcl_ros.tools.stress fuzz [--cases 3000] [--transport raw|compressed|both]
+  python -m labcl_ros.tools.stress publish --namespace NS [--rate 30]   (only a stand-in camera)
 
 Each mode starts the node as its own process (the colcon-installed executable with `--node-command`,
 or `python -c 'labcl_ros.tools.node.main()'`), publishes images to it from this process, listens to
@@ -34,6 +35,7 @@ import numpy as np
 from labcl_ros.imaging import ImageDecodeError, decode_compressed, decode_raw, encode_compressed, encode_raw
 
 PROG = "python -m labcl_ros.tools.stress"
+LARGE_SHM_PROFILE = Path(__file__).resolve().parents[2] / "config" / "fastdds_large_shm.xml"
 NODE_NAME = "labcl_node"
 # A 20000 x 20000 JPEG header over a few hundred bytes: the decoder must refuse it unallocated.
 BOMB_SIDE = 20000
@@ -163,7 +165,6 @@ class Driver:
         self.image_type = CompressedImage if compressed else Image
         self.topic = "image/compressed" if compressed else "image"
         self._reliability = ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT
-        self._qos = QoSProfile
         self._depth = depth
         self.publisher = None if reliable is None else self._make_publisher()
         self.lock = threading.Lock()
@@ -180,9 +181,11 @@ class Driver:
         self._spinner = threading.Thread(target=self.executor.spin, daemon=True)
         self._spinner.start()
 
-    def _make_publisher(self):
+    def _make_publisher(self) -> object:
+        from rclpy.qos import QoSProfile
+
         return self.node.create_publisher(self.image_type, self.topic,
-                                          self._qos(depth=self._depth, reliability=self._reliability))
+                                          QoSProfile(depth=self._depth, reliability=self._reliability))
 
     def set_publisher(self, reliable: bool | None) -> None:
         """Drop the image publisher (it disappears from the graph) and, unless `reliable` is None,
@@ -670,6 +673,10 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument("--json", type=Path, help="also write the summary as JSON to this file")
     common.add_argument("--log-dir", type=Path, help="keep the node's log here")
     common.add_argument("--warmup", type=float, default=2.0, help="seconds of frames before measuring (default 2)")
+    common.add_argument("--fastdds-profile", type=Path,
+                        default=LARGE_SHM_PROFILE if LARGE_SHM_PROFILE.is_file() else None,
+                        help="Fast DDS profile of this (publishing) process, as a camera driver should use for "
+                             "large frames (default: config/fastdds_large_shm.xml); 'none' for Fast DDS defaults")
     overload = sub.add_parser("overload", parents=[common], help="frames faster than the model: 100 Hz for a minute")
     overload.add_argument("--rate", type=float, default=100.0)
     overload.add_argument("--duration", type=float, default=60.0, help="seconds (default 60)")
@@ -720,10 +727,21 @@ def run(args: argparse.Namespace) -> dict:
     return {"mode": "fuzz", **results}
 
 
+def use_fastdds_profile(profile: Path | None) -> None:
+    """Give this process's participant the profile (before rclpy starts); the node keeps its own."""
+    if profile is None or str(profile) == "none":
+        return
+    if not profile.is_file():
+        raise StressError(f"{profile}: Fast DDS profile not found")
+    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
+    os.environ["RMW_FASTRTPS_USE_QOS_FROM_XML"] = "0"  # the QoS stays the one set in code
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     try:
+        use_fastdds_profile(getattr(args, "fastdds_profile", None))
         summary = run(args)
     except StressError as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)

@@ -249,31 +249,48 @@ class _CreatesMarker:
 
 def test_the_node_refuses_to_start_with_one_clear_error(run_options: RunOptions, tmp_path: Path,
                                                         tiny_checkpoint: Path) -> None:
-    """A missing model, a checkpoint with a pickled payload, a device name that is none: each a
-    process exiting 1 with one message (the three start side by side)."""
+    """A missing model, a checkpoint with a pickled payload, a device name that is none, a params
+    file with a typo, malformed YAML or a wrong type, CUDA required but missing: each a process
+    exiting with one message (they start side by side)."""
     marker = tmp_path / "pwned"
     payload = torch.load(tiny_checkpoint, weights_only=True)
     payload["metadata"]["note"] = _CreatesMarker(marker)
     evil = tmp_path / "evil.pt"
     torch.save(payload, evil)
-    cases = {
-        "missing": ({"model_path": str(tmp_path / "absent.pt")}, "absent.pt: checkpoint file not found"),
-        "malicious": ({"model_path": str(evil)}, "evil.pt: refused, it holds pickled objects"),
-        "device_name": ({"model_path": str(tiny_checkpoint), "device": "gpu0"}, "device must be"),
+    typo = tmp_path / "typo.yaml"  # a tuning that would silently not apply
+    typo.write_text("/**:\n  ros__parameters:\n    decode:\n      scor_threshold: 0.3\n")
+    malformed = tmp_path / "malformed.yaml"
+    malformed.write_text("/**:\n  ros__parameters:\n    decode: {score_threshold: 0.3\n")
+    wrong_type = tmp_path / "wrong_type.yaml"
+    wrong_type.write_text("/**:\n  ros__parameters:\n    decode:\n      score_threshold: high\n")
+    model = {"model_path": str(tiny_checkpoint)}
+    cases = {  # name: parameters, params file, exit code, message
+        "missing": ({"model_path": str(tmp_path / "absent.pt")}, None, 1, "absent.pt: checkpoint file not found"),
+        "malicious": ({"model_path": str(evil)}, None, 1, "evil.pt: refused, it holds pickled objects"),
+        "device_name": ({**model, "device": "gpu0"}, None, 1, "device must be"),
+        "params_typo": (model, typo, 1, "unknown parameter 'decode.scor_threshold'"),
+        "params_malformed": (model, malformed, 2, f"Couldn't parse params file: '--params-file {malformed}'"),
+        "params_type": (model, wrong_type, 1, "'decode.score_threshold' to 'high' of type 'STRING'"),
     }
+    if not torch.cuda.is_available():
+        cases["cuda_required"] = ({**model, "device": "cuda", "require_device": True}, None, 1,
+                                  "device 'cuda' was required but CUDA is not available")
     run_options.log_dir.mkdir(parents=True, exist_ok=True)
     nodes = {}
-    for name, (parameters, _) in cases.items():
-        nodes[name] = NodeProcess(run_options.command, f"/refuse_{name}", {"device": "cpu", **parameters},
+    for name, (parameters, params_file, _, _) in cases.items():
+        command = run_options.command + (["--ros-args", "--params-file", str(params_file)] if params_file else [])
+        nodes[name] = NodeProcess(command, f"/refuse_{name}", {"device": "cpu", **parameters},
                                   run_options.log_dir / f"{name}.log", run_options.env)
         nodes[name].start()
-    for name, (_, expected) in cases.items():
+    for name, (_, _, expected_code, expected) in cases.items():
         node = nodes[name]
         try:
-            code = node.process.wait(90)
+            code = node.process.wait(60)
+        except subprocess.TimeoutExpired:
+            code = "still running"
         finally:
             node.stop(signal.SIGKILL)
         log = node.log()
-        assert code == 1, (name, log)
+        assert code == expected_code, (name, log)
         assert expected in log and "Traceback" not in log, (name, log)
     assert not marker.exists()
