@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import math
 from pathlib import Path
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -29,19 +28,20 @@ def plot_curves(path: Path, history: list[dict]) -> None:
     figure = Figure(figsize=(11, 4.2), dpi=110)
     FigureCanvasAgg(figure)
     losses, metrics = figure.add_subplot(1, 2, 1), figure.add_subplot(1, 2, 2)
-    epochs = [row["epoch"] for row in history]
     for name in ("loss", *LOSS_NAMES):
-        values = [row.get(name) for row in history]
-        if any(v is not None and v > 0 for v in values):
-            losses.plot(epochs, [v if v is not None and v > 0 else math.nan for v in values], label=name)
-    losses.set_yscale("log")
+        points = [(row["epoch"], row[name]) for row in history if row.get(name) is not None]
+        if points:
+            losses.plot(*zip(*points), label=name)
+    # Symmetric log: the balanced contrastive losses may go below zero (see losses.py).
+    losses.set_yscale("symlog", linthresh=1e-3)
     losses.set_xlabel("epoch")
     losses.set_title("training losses (unweighted; loss = weighted total)")
     losses.legend(fontsize=7)
-    for name, style in (("junction_precision", "C0-"), ("junction_recall", "C0--"),
-                        ("slot_precision", "C1-"), ("slot_recall", "C1--")):
-        values = [row.get(name) for row in history]
-        metrics.plot(epochs, [math.nan if v is None else v for v in values], style, label=name.replace("_", " "))
+    for name, style in (("junction_precision", "C0o-"), ("junction_recall", "C0s--"),
+                        ("slot_precision", "C1o-"), ("slot_recall", "C1s--")):
+        points = [(row["epoch"], row[name]) for row in history if row.get(name) is not None]
+        if points:
+            metrics.plot(*zip(*points), style, markersize=3, label=name.replace("_", " "))
     metrics.set_ylim(0, 1.02)
     metrics.set_xlabel("epoch")
     metrics.set_title("validation (PS2.0 protocol)")
