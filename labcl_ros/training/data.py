@@ -41,16 +41,22 @@ class DataSplits:
 
 
 def _cache(image_bgr: np.ndarray, side: int | None) -> np.ndarray:
+    """RGB, resized to side x side as the Detector resizes (labels are normalised, so they hold)."""
     rgb = image_bgr[..., ::-1]
-    if side is not None and min(rgb.shape[:2]) > side:
+    if side is not None and rgb.shape[:2] != (side, side):
         rgb = cv2.resize(rgb, (side, side), interpolation=cv2.INTER_AREA)
     return np.ascontiguousarray(rgb)
 
 
 def _load(samples: list[Sample], side: int | None, keep_images: bool) -> tuple[list[LoadedSample], list[str]]:
-    loaded, skipped = load_samples(samples)
-    items = [LoadedSample(s, _cache(image, side) if keep_images else None, truth, (image.shape[1], image.shape[0]))
-             for s, image, truth in loaded]
+    """One image at a time, so only the (downscaled) cache is ever held, never every full image."""
+    items, skipped = [], []
+    for sample in samples:
+        loaded, bad = load_samples([sample])
+        skipped += bad
+        for s, image, truth in loaded:
+            cached = _cache(image, side) if keep_images else None
+            items.append(LoadedSample(s, cached, truth, (image.shape[1], image.shape[0])))
     return items, skipped
 
 
@@ -82,11 +88,8 @@ def load_splits(root: str | Path, config: TrainConfig) -> DataSplits:
     train, bad = _load(samples, side, config.cache_images)
     skipped += bad
     # Validation images are always kept, at the network's input size as the Detector feeds them.
-    val, bad = _load(val_samples, None, True)
+    val, bad = _load(val_samples, config.model.input_size, True)
     skipped += bad
-    for item in val:
-        size = config.model.input_size
-        item.image_rgb = cv2.resize(item.image_rgb, (size, size), interpolation=cv2.INTER_AREA)
     if not train:
         raise ValueError(f"{root}: no usable training images ({len(skipped)} skipped)")
     return DataSplits(train, val, skipped, val_source)

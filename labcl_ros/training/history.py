@@ -36,7 +36,8 @@ def plot_curves(path: Path, history: list[dict]) -> None:
     losses.set_yscale("symlog", linthresh=1e-3)
     losses.set_xlabel("epoch")
     losses.set_title("training losses (unweighted; loss = weighted total)")
-    losses.legend(fontsize=7)
+    if losses.get_legend_handles_labels()[0]:
+        losses.legend(fontsize=7)
     for name, style in (("junction_precision", "C0o-"), ("junction_recall", "C0s--"),
                         ("slot_precision", "C1o-"), ("slot_recall", "C1s--")):
         points = [(row["epoch"], row[name]) for row in history if row.get(name) is not None]
@@ -45,7 +46,8 @@ def plot_curves(path: Path, history: list[dict]) -> None:
     metrics.set_ylim(0, 1.02)
     metrics.set_xlabel("epoch")
     metrics.set_title("validation (PS2.0 protocol)")
-    metrics.legend(fontsize=7, loc="lower right")
+    if metrics.get_legend_handles_labels()[0]:
+        metrics.legend(fontsize=7, loc="lower right")
     figure.tight_layout()
     tmp = path.with_name(path.stem + ".tmp.png")
     figure.savefig(tmp)
