@@ -5,7 +5,6 @@ class frequencies q_k, and an epoch-aware sampler that makes every view a functi
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +20,6 @@ from labcl_ros.structures import SHAPE_L
 from labcl_ros.training.augment import random_view
 from labcl_ros.training.config import TrainConfig
 
-LOG = logging.getLogger(__name__)
 
 
 @dataclass
