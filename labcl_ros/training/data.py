@@ -21,7 +21,6 @@ from labcl_ros.training.augment import random_view
 from labcl_ros.training.config import TrainConfig
 
 
-
 @dataclass
 class LoadedSample:
     sample: Sample
