@@ -42,8 +42,9 @@ def image_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def bags(image_folder: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """A good raw-image bag of FRAMES frames per storage, with fixed stamps (so fixed bytes)."""
     root = tmp_path_factory.mktemp("bags")
-    return {storage: make_bag(image_folder, root / storage, storage, 10.0, start_ns=1_000_000_000).path
-            for storage in ("mcap", "sqlite3")}
+    names = {"mcap": "mcap", "sqlite3": "sqlite3", "ros1": "ros1.bag"}
+    return {storage: make_bag(image_folder, root / name, storage, 10.0, start_ns=1_000_000_000).path
+            for storage, name in names.items()}
 
 
 def _replay(capsys: pytest.CaptureFixture, in_bag: Path, out: Path, checkpoint: Path, *extra: str) -> tuple[int, str]:
@@ -82,7 +83,17 @@ def _no_leftovers(folder: Path) -> bool:
 
 
 def _data_file(bag: Path) -> Path:
-    return next(p for p in bag.iterdir() if p.suffix in (".mcap", ".db3"))
+    """The file holding the messages: a ROS 1 bag itself, or the .mcap / .db3 of a ROS 2 bag folder."""
+    return bag if bag.is_file() else next(p for p in bag.iterdir() if p.suffix in (".mcap", ".db3"))
+
+
+def _copy(bag: Path, to: Path) -> Path:
+    if bag.is_file():
+        to = to.with_suffix(bag.suffix)
+        shutil.copy(bag, to)
+    else:
+        shutil.copytree(bag, to)
+    return to
 
 
 def test_a_good_bag_replays(bags: dict[str, Path], tiny_checkpoint: Path, tmp_path: Path,
@@ -176,12 +187,11 @@ def test_an_unknown_message_type(tiny_checkpoint: Path, tmp_path: Path, capsys: 
     assert not (tmp_path / "out").exists() and _no_leftovers(tmp_path)
 
 
-@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3", "ros1"])
 @pytest.mark.parametrize("fraction", [0.0, 0.3, 0.9, 0.999])
 def test_a_truncated_bag(bags: dict[str, Path], tiny_checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture,
                          storage: str, fraction: float) -> None:
-    bag = tmp_path / "truncated"
-    shutil.copytree(bags[storage], bag)
+    bag = _copy(bags[storage], tmp_path / "truncated")
     data_file = _data_file(bag)
     data = data_file.read_bytes()
     data_file.write_bytes(data[: int(len(data) * fraction)])
