@@ -476,6 +476,7 @@ class RunOptions:
     warmup_s: float = 2.0
     log_dir: Path | None = None
     env: dict[str, str] | None = None  # the node's environment (default: this one's)
+    depth: int = 1  # history depth of the image publisher (KEEP_LAST)
 
 
 @contextmanager
@@ -561,7 +562,7 @@ def wait_until_quiet(driver: Driver, quiet_s: float = 0.5, limit_s: float = 15.0
 def stream(options: RunOptions, rate_hz: float, count: int | None, duration: float | None) -> dict:
     """Publish good frames at `rate_hz`; latency, answers, drops and memory, start against end."""
     frames = [good_message(scene_image(options.size, seed), options.compressed) for seed in range(4)]
-    with running_node(options) as (node, driver):
+    with running_node(options, depth=options.depth) as (node, driver):
         publish_at_rate(driver, frames, rate_hz, duration=options.warmup_s, node=node)  # caches, allocator
         wait_until_quiet(driver)
         driver.reset()
@@ -665,6 +666,7 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument("--size", type=int, default=600, help="square frame size in pixels (default 600)")
     common.add_argument("--compressed", action="store_true", help="publish sensor_msgs/CompressedImage (JPEG)")
     common.add_argument("--best-effort", action="store_true", help="publish best effort instead of reliable")
+    common.add_argument("--depth", type=int, default=1, help="history depth of the image publisher (default 1)")
     common.add_argument("--device", default="cpu", help="the node's device parameter (default cpu)")
     common.add_argument("--param", action="append", default=[], metavar="NAME:=VALUE",
                         help="extra node parameter, repeatable")
@@ -715,7 +717,8 @@ def run(args: argparse.Namespace) -> dict:
     command = shlex.split(args.node_command) if args.node_command else default_node_command()
     options = RunOptions(command=command, model=args.model, size=args.size, compressed=args.compressed,
                          reliable=not args.best_effort, device=args.device,
-                         extra_parameters=_parameters(args.param), warmup_s=args.warmup, log_dir=args.log_dir)
+                         extra_parameters=_parameters(args.param), warmup_s=args.warmup, log_dir=args.log_dir,
+                         depth=args.depth)
     if args.mode == "overload":
         return {"mode": "overload", **stream(options, args.rate, count=None, duration=args.duration)}
     if args.mode == "soak":
