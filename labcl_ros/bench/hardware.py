@@ -4,16 +4,26 @@ from __future__ import annotations
 
 import platform
 import resource
+import statistics
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
 
-def matmul_flops_per_second(size: int = 2048, repeats: int = 10, dtype: torch.dtype = torch.float32,
-                            device: torch.device | None = None) -> float:
-    """Median rate of a large square torch.mm at torch's current thread count: the ceiling a
+@dataclass
+class MatmulRate:
+    """FLOP/s of a large square torch.mm: the median run, and the fastest (closest to a quiet machine)."""
+
+    median: float
+    best: float
+
+
+def matmul_rate(size: int = 2048, repeats: int = 10, dtype: torch.dtype = torch.float32,
+                device: torch.device | None = None) -> MatmulRate:
+    """The rate of a large square torch.mm at torch's current thread count: the ceiling a
     convolution network's forward pass is compared against."""
     device = device or torch.device("cpu")
     a = torch.randn(size, size, device=device).to(dtype)
@@ -28,8 +38,8 @@ def matmul_flops_per_second(size: int = 2048, repeats: int = 10, dtype: torch.dt
             torch.mm(a, b, out=out)
             _synchronize(device)
             times.append(time.perf_counter() - start)
-    times.sort()
-    return 2.0 * size**3 / times[len(times) // 2]
+    flops = 2.0 * size**3
+    return MatmulRate(median=flops / statistics.median(times), best=flops / min(times))
 
 
 def _synchronize(device: torch.device) -> None:

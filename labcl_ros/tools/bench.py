@@ -40,7 +40,7 @@ import torch
 import labcl_ros
 from labcl_ros.backends import BACKENDS, PRECISIONS, BackendUnavailableError, OnnxBackend, TorchBackend, TorchOptions
 from labcl_ros.bench.flops import count_cost
-from labcl_ros.bench.hardware import cpu_name, cpu_supports_bf16, matmul_flops_per_second, peak_resident_mb
+from labcl_ros.bench.hardware import cpu_name, cpu_supports_bf16, matmul_rate, peak_resident_mb
 from labcl_ros.bench.stages import RawImage, Timing, batch_throughput, compare_rules, detector_stages, time_call
 from labcl_ros.config import ConfigError, from_dict, load_yaml
 from labcl_ros.data.synth import render_scene
@@ -333,11 +333,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         fps = batch_throughput(detector, image, args.batch_sizes, max(3, args.runs // 4), args.warmup)
         peak_mb[f"after_batch_{max(args.batch_sizes)}"] = peak_resident_mb()
         messages = message_building(detector, image, args.runs, args.warmup)
-        matmul = matmul_flops_per_second(device=detector.device)
-        uses_bf16 = args.backend == "torch" and args.precision != "fp32"
-        matmul_low = (matmul_flops_per_second(device=detector.device, dtype=torch.bfloat16 if args.precision == "bf16"
-                                              else torch.float16) if uses_bf16 else None)
-        bound_ms = cost.flops / (matmul_low or matmul) * 1e3
+        matmul = matmul_rate(device=detector.device)
+        low_precision = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(args.precision)
+        if args.backend == "torch" and low_precision is not None:
+            matmul = matmul_rate(device=detector.device, dtype=low_precision)
         rules = compare_rules(RULE_JUNCTION_COUNTS, config.grid_size, args.runs, args.warmup)
         ablation_rows = ablation(detector, image, args.runs, args.warmup) if args.ablation else None
         node = (node_latency(choice, image, args.encoding, args.runs, args.warmup, args.node_rate, threads)
@@ -350,6 +349,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         node["added_over_detector_median_ms"] = node["closed_loop_ms"]["median_ms"] - in_process
         node["targets"] = {"fps": ISSUE_TARGETS["node_fps"], "added_median_ms": ISSUE_TARGETS["node_added_median_ms"]}
     best_batch = max(fps, key=fps.get)
+    matmul_precision = args.precision if args.backend == "torch" else "fp32"
     report = {
         "preliminary": "timings on a shared machine; rerun on a quiet one for final figures",
         "model": {"weights": choice.weights, "backbone": config.backbone, "input_size": config.input_size,
@@ -358,8 +358,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "backend": detector.backend.describe(),
         "machine": {"cpu": cpu_name(), "platform": platform.platform(), "torch": torch.__version__,
                     "device": str(detector.device), "threads": threads, "cpu_bf16": cpu_supports_bf16(),
-                    "matmul_gflops_fp32": matmul / 1e9,
-                    **({f"matmul_gflops_{args.precision}": matmul_low / 1e9} if matmul_low else {})},
+                    f"matmul_gflops_{matmul_precision}": matmul.median / 1e9,
+                    f"matmul_gflops_{matmul_precision}_best": matmul.best / 1e9},
         "image": {"size": [image.shape[1], image.shape[0]], "encoding": args.encoding,
                   "source": args.image or "synthetic scene (seed 0)",
                   "junctions_found": junctions},
@@ -367,9 +367,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "message_building_ms": messages.as_dict() if isinstance(messages, Timing) else messages,
         "fps": {"batch_1": 1e3 / stages["detect"].median_ms, "by_batch": {str(k): v for k, v in fps.items()},
                 "best_batch": best_batch, "best_batch_fps": fps[best_batch]},
-        "forward_vs_matmul_bound": {"forward_median_ms": stages["forward"].median_ms, "bound_ms": bound_ms,
-                                    "ratio": stages["forward"].median_ms / bound_ms,
-                                    "target": ISSUE_TARGETS["forward_vs_matmul_bound"]},
+        "forward_vs_matmul_bound": {
+            "precision": matmul_precision,
+            "bound_ms": cost.flops / matmul.median * 1e3,
+            "forward_median_ms": stages["forward"].median_ms,
+            "ratio": stages["forward"].median_ms / (cost.flops / matmul.median * 1e3),
+            # Fastest forward against the fastest matmul: the estimate for a quiet machine.
+            "ratio_best_runs": stages["forward"].min_ms / (cost.flops / matmul.best * 1e3),
+            "target": ISSUE_TARGETS["forward_vs_matmul_bound"],
+        },
         "rules_vs_reference": rules,
         "ablation": ablation_rows,
         "node": node if node is not None else "not run (pass --node)",
@@ -389,8 +395,8 @@ def format_report(report: dict[str, Any]) -> str:
         f"{model['parameters'] / 1e6:.2f} M parameters, {model['gflops']:.2f} GFLOPs per image",
         f"weights   {model['weights']}",
         f"backend   {', '.join(f'{k}={v}' for k, v in report['backend'].items())}",
-        f"machine   {machine['cpu']}, {machine['threads']} threads, {machine['device']}, "
-        f"matmul {machine['matmul_gflops_fp32']:.1f} GFLOP/s fp32, bf16 on the CPU: {machine['cpu_bf16']}",
+        f"machine   {machine['cpu']}, {machine['threads']} threads, {machine['device']}, bf16 on the CPU: "
+        f"{machine['cpu_bf16']}",
         f"image     {report['image']['size'][0]} x {report['image']['size'][1]} {report['image']['encoding']} "
         f"{report['image']['source']}, "
         f"{report['image']['junctions_found']} junctions found",
@@ -409,8 +415,11 @@ def format_report(report: dict[str, Any]) -> str:
         "",
         f"frames per second   batch 1 (detect): {fps['batch_1']:.1f}; replay batches {by_batch}; "
         f"best batch {fps['best_batch']} ({fps['best_batch_fps']:.1f})",
+        f"matmul {bound['precision']}        {machine['matmul_gflops_' + bound['precision']]:.1f} GFLOP/s median, "
+        f"{machine['matmul_gflops_' + bound['precision'] + '_best']:.1f} best run",
         f"forward vs matmul   {bound['forward_median_ms']:.2f} ms against {bound['bound_ms']:.2f} ms for its FLOPs "
-        f"at the measured matmul rate: {bound['ratio']:.2f}x (target <= {bound['target']}x)",
+        f"at the median matmul rate: {bound['ratio']:.2f}x; best runs {bound['ratio_best_runs']:.2f}x "
+        f"(target <= {bound['target']}x)",
         "",
         "vectorised rules against the per-pair Python reference (median ms, speed-up):",
     ]
