@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import reprlib
 import types
 import typing
 from dataclasses import dataclass, field
@@ -21,6 +22,16 @@ T = TypeVar("T")
 
 class ConfigError(ValueError):
     """A configuration file or mapping that cannot be used; the message names key and source."""
+
+
+_SHORT = reprlib.Repr()
+_SHORT.maxlevel, _SHORT.maxstring, _SHORT.maxother = 3, 80, 80
+
+
+def short_repr(value: Any) -> str:
+    """repr() for error messages, bounded: a YAML alias or a pickle memo can nest one list 2^40 times
+    in a few bytes, and quoting it in full would never finish."""
+    return _SHORT.repr(value)
 
 
 @dataclass
@@ -101,7 +112,7 @@ class DetectorConfig:
 
 def _check_range(name: str, value: float, lo: float, hi: float) -> None:
     if not isinstance(value, (int, float)) or isinstance(value, bool) or math.isnan(value):
-        raise ConfigError(f"{name} must be a number, got {value!r}")
+        raise ConfigError(f"{name} must be a number, got {short_repr(value)}")
     if not lo <= value <= hi:
         raise ConfigError(f"{name} = {value} is outside [{lo}, {hi}]")
 
@@ -111,7 +122,7 @@ def from_dict(cls: type[T], data: Any, source: str = "<dict>", prefix: str = "")
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ConfigError(f"{source}: '{prefix.rstrip('.') or 'top level'}' must be a mapping, got {data!r}")
+        raise ConfigError(f"{source}: '{prefix.rstrip('.') or 'top level'}' must be a mapping, got {short_repr(data)}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     kwargs = {}
@@ -149,7 +160,7 @@ def _coerce(hint: Any, value: Any, source: str, where: str) -> Any:
     if hint is Any:
         return value
     name = getattr(hint, "__name__", str(hint))
-    raise ConfigError(f"{source}: '{where}' must be {name}, got {value!r}")
+    raise ConfigError(f"{source}: '{where}' must be {name}, got {short_repr(value)}")
 
 
 def load_yaml(path: str | Path) -> dict:

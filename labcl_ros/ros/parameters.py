@@ -16,7 +16,7 @@ from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
-from labcl_ros.config import ConfigError, DetectorConfig, from_dict, load_yaml
+from labcl_ros.config import ConfigError, DetectorConfig, from_dict, load_yaml, short_repr
 
 NODE_NAME = "labcl_node"
 QOS_RELIABILITY_CHOICES = ("auto", "reliable", "best_effort")
@@ -145,7 +145,7 @@ def settings_from_values(values: dict[str, Any], source: str = "parameters") -> 
         if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
             merged[spec.name] = value = float(value)  # a params file may write 1 for 1.0
         if type(value) is not type(spec.default):
-            raise ConfigError(f"{source}: '{spec.name}' must be {type(spec.default).__name__}, got {value!r}")
+            raise ConfigError(f"{source}: '{spec.name}' must be {type(spec.default).__name__}, got {short_repr(value)}")
         if spec.range is not None and not spec.range[0] <= value <= spec.range[1]:
             raise ConfigError(f"{source}: '{spec.name}' = {value} is outside [{spec.range[0]}, {spec.range[1]}]")
     if merged["qos_reliability"] not in QOS_RELIABILITY_CHOICES:
