@@ -191,3 +191,31 @@ def test_a_huge_model_config_allocates_nothing(tiny_checkpoint: Path, tmp_path: 
     assert "refused:" in result.stdout and "weights do not match the model config" in result.stdout
     growth_kb = int(result.stdout.split("growth_kb")[1])
     assert growth_kb < 200_000, f"the loader grew by {growth_kb / 1024:.0f} MB on a config-only bomb"
+
+
+def test_a_checkpoint_whose_config_repr_explodes_is_refused_quickly(tiny_checkpoint: Path, tmp_path: Path) -> None:
+    """Forty levels of a list holding itself twice: a few hundred bytes of pickle whose repr is
+    2^40 elements. Quoting it in the error message would hang the loader (and the node's start)."""
+    payload = _payload(tiny_checkpoint)
+    nested: list = []
+    for _ in range(40):
+        nested = [nested, nested]
+    payload["model_config"]["backbone"] = nested
+    path = tmp_path / "repr_bomb.pt"
+    torch.save(payload, path)
+    script = (
+        "import sys\n"
+        "from labcl_ros.model.checkpoint import CheckpointError, load_checkpoint\n"
+        "try:\n"
+        "    load_checkpoint(sys.argv[1])\n"
+        "except CheckpointError as exc:\n"
+        "    print(exc)\n"
+    )
+    try:
+        result = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True,
+                                timeout=60, cwd=Path(__file__).resolve().parents[2])
+    except subprocess.TimeoutExpired:
+        pytest.fail("loading the checkpoint hung on the error message")
+    assert result.returncode == 0, result.stderr
+    assert "model_config.backbone" in result.stdout and str(path) in result.stdout
+    assert len(result.stdout) < 2000

@@ -3,6 +3,8 @@ names the file and the key, before anything runs."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -97,3 +99,49 @@ def test_a_valid_file_loads(tmp_path: Path) -> None:
     config = load_config(DetectorConfig, _write(tmp_path, "decode:\n  score_threshold: 0.3\n"))
     config.validate()
     assert config.decode.score_threshold == 0.3
+
+
+def test_a_yaml_alias_bomb_gives_a_short_error(tmp_path: Path) -> None:
+    """Aliases nest one list 2^40 times in a few lines; quoting the value must not expand it."""
+    lines = ["a0: &a0 [x, y]"] + [f"a{k}: &a{k} [*a{k - 1}, *a{k - 1}]" for k in range(1, 41)]
+    path = _write(tmp_path, "\n".join(lines) + "\ndecode:\n  score_threshold: *a40\n")
+    script = (
+        "import sys\n"
+        "from labcl_ros.config import ConfigError, DetectorConfig, from_dict, load_yaml\n"
+        "data = load_yaml(sys.argv[1])\n"
+        "try:\n"
+        "    from_dict(DetectorConfig, {'decode': data['decode']}, sys.argv[1])\n"
+        "except ConfigError as exc:\n"
+        "    print(exc)\n"
+    )
+    try:
+        result = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True,
+                                timeout=60, cwd=Path(__file__).resolve().parents[2])
+    except subprocess.TimeoutExpired:
+        pytest.fail("the error message for an alias bomb hung")
+    assert result.returncode == 0, result.stderr
+    assert "'decode.score_threshold' must be float" in result.stdout and str(path) in result.stdout
+    assert len(result.stdout) < 2000
+
+
+def test_a_params_file_alias_bomb_gives_a_short_error(tmp_path: Path) -> None:
+    """The same through the node's params file as `labcl_replay --params` reads it."""
+    lines = ["a0: &a0 [x, y]"] + [f"a{k}: &a{k} [*a{k - 1}, *a{k - 1}]" for k in range(1, 41)]
+    path = _write(tmp_path, "\n".join(lines) + "\nlabcl_node:\n  ros__parameters:\n    frame_id: *a40\n")
+    script = (
+        "import sys\n"
+        "from labcl_ros.config import ConfigError\n"
+        "from labcl_ros.ros.parameters import load_params_file\n"
+        "try:\n"
+        "    load_params_file(sys.argv[1])\n"
+        "except ConfigError as exc:\n"
+        "    print(exc)\n"
+    )
+    try:
+        result = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True,
+                                timeout=60, cwd=Path(__file__).resolve().parents[2])
+    except subprocess.TimeoutExpired:
+        pytest.fail("the error message for an alias bomb in a params file hung")
+    assert result.returncode == 0, result.stderr
+    assert "'frame_id' must be str" in result.stdout and str(path) in result.stdout
+    assert len(result.stdout) < 2000
