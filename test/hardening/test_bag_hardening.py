@@ -164,6 +164,31 @@ def _custom_bag(path: Path, topics: dict[str, str], storage: StoragePlugin = Sto
     return path
 
 
+def test_undecodable_frames_are_skipped_and_reported(tiny_checkpoint: Path, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture) -> None:
+    """A CompressedImage bag with garbage, a truncated JPEG header and a 20000 x 20000 header among
+    good frames: the good ones replay, the others are counted in the summary."""
+    store = get_typestore(Stores.ROS2_JAZZY)
+    cls, msgtype = store.types["sensor_msgs/msg/CompressedImage"], "sensor_msgs/msg/CompressedImage"
+    good = cv2.imencode(".jpg", np.full((64, 64, 3), 128, np.uint8))[1].tobytes()
+    bomb = bytearray(good)
+    sof = bomb.find(b"\xff\xc0")
+    bomb[sof + 5:sof + 9] = (20000).to_bytes(2, "big") * 2
+    payloads = [good, b"garbage", good, good[:20], good, bytes(bomb), good]
+    bag = tmp_path / "mixed"
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connection = writer.add_connection("/image/compressed", msgtype, typestore=store)
+        for index, data in enumerate(payloads):
+            stamp = store.types["builtin_interfaces/msg/Time"](sec=1, nanosec=index)
+            header = store.types["std_msgs/msg/Header"](stamp=stamp, frame_id="avm")
+            message = cls(header=header, format="jpeg", data=np.frombuffer(data, np.uint8))
+            writer.write(connection, 1_000 + index, store.serialize_cdr(message, msgtype))
+    code, out = _replay(capsys, bag, tmp_path / "out", tiny_checkpoint)
+    assert code == 0, out
+    assert _frames_in(tmp_path / "out") == 4
+    assert "skipped 3 undecodable frames" in out, out
+
+
 @pytest.mark.parametrize("storage", [StoragePlugin.MCAP, StoragePlugin.SQLITE3], ids=["mcap", "sqlite3"])
 def test_a_bag_without_an_image_topic(tiny_checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture,
                                       storage: StoragePlugin) -> None:

@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+import torch
 
 from labcl_ros.data.synth import generate_dataset
 from labcl_ros.model.checkpoint import load_checkpoint
@@ -73,3 +74,29 @@ def test_a_dataset_with_nothing_usable_is_one_clear_error(damaged_dataset: tuple
     assert code == 2, err
     assert "labcl_train: error:" in err and "no usable training images" in err and "Traceback" not in err, err
     assert not (tmp_path / "run" / "last.pt").exists()
+
+
+class _CreatesMarker:
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (str(self.marker), "w"))
+
+
+def test_resuming_from_a_malicious_checkpoint_runs_nothing(damaged_dataset: tuple[Path, list[Path]],
+                                                           tmp_path: Path, tiny_checkpoint: Path,
+                                                           capsys: pytest.CaptureFixture) -> None:
+    marker = tmp_path / "pwned"
+    payload = torch.load(tiny_checkpoint, weights_only=True)
+    payload["training_state"] = {"optimizer": _CreatesMarker(marker)}
+    evil = tmp_path / "last.pt"
+    torch.save(payload, evil)
+    config = tmp_path / "tiny.yaml"
+    config.write_text(TINY_CONFIG)
+    code = train_main(["--config", str(config), "--data", str(damaged_dataset[0]), "--out", str(tmp_path / "run"),
+                       "--resume", str(evil), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert f"{evil}: refused, it holds pickled objects" in err and "Traceback" not in err, err
+    assert not marker.exists()
