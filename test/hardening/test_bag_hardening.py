@@ -332,3 +332,27 @@ def test_an_interrupted_replay_leaves_no_half_bag(image_folder: Path, slow_check
     assert process.returncode == 130, err
     assert "interrupted; no output bag was written" in err and "Traceback" not in err, err
     assert not out.exists() and _no_leftovers(tmp_path)
+
+
+class _CreatesMarker:
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (str(self.marker), "w"))
+
+
+def test_a_malicious_model_is_refused_before_any_output(bags: dict[str, Path], tiny_checkpoint: Path, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture) -> None:
+    import torch
+
+    marker = tmp_path / "pwned"
+    payload = torch.load(tiny_checkpoint, weights_only=True)
+    payload["metadata"]["note"] = _CreatesMarker(marker)
+    evil = tmp_path / "evil.pt"
+    torch.save(payload, evil)
+    code, out = _replay(capsys, bags["mcap"], tmp_path / "out", evil)
+    assert code == 1
+    errors = _error_lines(out)
+    assert len(errors) == 1 and errors[0].startswith(f"labcl_replay: error: {evil}: refused, it holds pickled"), out
+    assert not marker.exists() and not (tmp_path / "out").exists() and _no_leftovers(tmp_path)
