@@ -33,10 +33,8 @@ test: lint
 	  if [ $$status -eq 5 ]; then echo "make test: pytest collected no tests (exit 5), failing" >&2; fi; \
 	  exit $$status; }
 
-DEMO := labcl_ros/tools/demo.py
+# The node demo: synthetic bag -> the real labcl_node with the shipped model -> recorded outputs.
 demo: $(STAMP)
-	@test -f $(DEMO) || { echo "make demo: $(DEMO) is not there yet; the node demo with the shipped model" \
-	  "(labcl_ros/models/labcl_light_synth.pt) arrives in a later issue." >&2; exit 1; }
 	$(PY) -m labcl_ros.tools.demo
 
 clean:
