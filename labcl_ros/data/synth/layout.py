@@ -186,6 +186,8 @@ def _labels(rows: list[Row]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
         slots.append(pair[labelled])
         entrance_angle = np.arctan2(row.entrance[1], row.entrance[0])
         slot_angle = np.degrees(np.abs((sep_angle[:-1] - entrance_angle + np.pi) % (2 * np.pi) - np.pi))
+        if row.kind != SLOT_SLANTED:  # exactly 90, as PS2.0 writes it, not 90 less a rounding error
+            slot_angle = np.full(len(slot_angle), 90.0)
         angles.append(slot_angle[labelled])
         kinds.append(np.full(int(labelled.sum()), row.kind))
     return (np.concatenate(xy).reshape(-1, 2), np.concatenate(direction), np.concatenate(shape).astype(np.int64),

@@ -60,7 +60,7 @@ def test_every_slot_follows_the_ps2_direction_convention(layouts: list[Layout]) 
         a, b, entrance, normal = _slot_geometry(layout)
         slant = np.radians(np.abs(layout.slot_angles - 90.0))
         slanted = layout.slot_kinds == SLOT_SLANTED
-        assert np.all(slant[~slanted] < 1e-9)
+        assert np.all(layout.slot_angles[~slanted] == 90.0)
         assert np.all((slant[slanted] > np.radians(15.0)) & (slant[slanted] < np.radians(24.0)))
         along_separator = np.concatenate([np.ones(len(a), bool), layout.shape[b] == SHAPE_T])
         ends = np.concatenate([a, b])
@@ -68,7 +68,7 @@ def test_every_slot_follows_the_ps2_direction_convention(layouts: list[Layout]) 
                          np.abs(angle_diff(layout.direction[ends], np.tile(normal, 2)) - np.tile(slant, 2)),
                          angle_diff(layout.direction[ends], np.tile(entrance + np.pi, 2)))
         assert np.all(error < 1e-9)
-        assert np.allclose(np.degrees(angle_diff(layout.direction[a], entrance)), layout.slot_angles, atol=1e-9)
+        assert np.allclose(np.degrees(angle_diff(layout.direction[a], entrance)), layout.slot_angles, atol=1e-6)
         checked += len(a)
     assert checked > LAYOUTS / 2
 
