@@ -221,6 +221,10 @@ class Trainer:
                     return "interrupted"
         finally:
             self._restore_signal_handlers(previous)
+        best = (f"best validation score (slot F1, or junction F1 without slots) {self.best_score:.3f} in "
+                f"{self.out_dir / BEST}" if self.best_score >= 0 else "no validation images")
+        self.log(f"finished {self.config.epochs} epochs: {best}; {self.out_dir / LAST}, "
+                 f"{self.out_dir / 'log.csv'}, {self.out_dir / 'curves.png'}")
         return "finished"
 
     def _train_epoch(self, epoch: int, epoch_start: float) -> bool:
