@@ -40,11 +40,15 @@ def row_config(config: TrainConfig, name: str) -> TrainConfig:
     return dataclasses.replace(config, loss=loss)
 
 
-def _finished(path: Path, epochs: int) -> dict | None:
+def _finished(path: Path, config: TrainConfig) -> dict | None:
+    """The last validation of a finished earlier run of this row, None when there is none yet."""
     if not path.is_file():
         return None
     metadata = load_checkpoint(path).metadata
-    return metadata["validation"] if metadata.get("epochs_completed", 0) >= epochs else None
+    if metadata.get("train_config") != config.to_dict():
+        raise ValueError(f"{path}: an earlier run with another config (budget, data or switches); "
+                         "choose a new --out for this ablation")
+    return metadata["validation"] if metadata.get("epochs_completed", 0) >= config.epochs else None
 
 
 def _fmt(value: float | None) -> str:
@@ -65,10 +69,11 @@ def run_ablation(config: TrainConfig, data_root: str | Path, out_dir: str | Path
     results: dict[str, dict] = {}
     for name in ROWS:
         row_dir = out_dir / name
-        done = _finished(row_dir / LAST, config.epochs)
+        row = row_config(config, name)
+        done = _finished(row_dir / LAST, row)
         if done is None:
             resume = row_dir / LAST if (row_dir / LAST).is_file() else None
-            trainer = Trainer(row_config(config, name), data_root, row_dir, resume=resume, progress=progress)
+            trainer = Trainer(row, data_root, row_dir, resume=resume, progress=progress)
             if trainer.fit() == "interrupted":
                 raise KeyboardInterrupt
             done = trainer.history[-1]

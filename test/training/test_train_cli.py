@@ -46,6 +46,14 @@ def test_ablation_prints_the_five_rows(make_config, synthetic_data, tmp_path, ca
     assert contrastive["contrastive"] and contrastive["further_attraction"] and not contrastive["hard_negatives"]
     assert not load_checkpoint(out / "baseline" / "last.pt").metadata["train_config"]["loss"]["contrastive"]
 
+    # Finished rows are reused as they are; another budget in the same folder is refused.
+    assert main(["--ablation", "--config", config, "--data", str(synthetic_data), "--out", str(out),
+                 "--no-progress"]) == 0
+    assert capsys.readouterr().out == table
+    assert main(["--ablation", "--config", config, "--data", str(synthetic_data), "--out", str(out),
+                 "--no-progress", "--epochs", "2"]) == 2
+    assert "another config" in capsys.readouterr().err
+
 
 def test_bad_input_gives_one_error_line(make_config, synthetic_data, tmp_path, capsys) -> None:
     config = write_config(tmp_path / "tiny.yaml", make_config())
