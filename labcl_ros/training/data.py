@@ -61,9 +61,10 @@ def has_testing_split(root: str | Path) -> bool:
     return (Path(root) / "testing" / "all").is_dir()
 
 
-def load_splits(root: str | Path, config: TrainConfig) -> DataSplits:
+def load_splits(root: str | Path, config: TrainConfig, with_validation: bool = True) -> DataSplits:
     """Training images (first `max_images` by name) and validation images: the testing split, or
-    a seeded held-out share of the training images when the data has none."""
+    a seeded held-out share of the training images when the data has none. Without
+    `with_validation` (DDP ranks other than 0) the validation images are not loaded."""
     train_index = find_samples(root, "training")
     skipped = list(train_index.skipped)
     samples = train_index.samples
@@ -85,7 +86,7 @@ def load_splits(root: str | Path, config: TrainConfig) -> DataSplits:
     train, bad = _load(samples, side, config.cache_images)
     skipped += bad
     # Validation images are always kept, at the network's input size as the Detector feeds them.
-    val, bad = _load(val_samples, config.model.input_size, True)
+    val, bad = _load(val_samples if with_validation else [], config.model.input_size, True)
     skipped += bad
     if not train:
         raise ValueError(f"{root}: no usable training images ({len(skipped)} skipped)")

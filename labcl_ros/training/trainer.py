@@ -102,7 +102,7 @@ class Trainer:
         self.stop_requested = False
         self._last_plot = -math.inf
 
-        self.splits = load_splits(data_root, config)
+        self.splits = load_splits(data_root, config, with_validation=self.context.is_main)
         self.data_root = str(data_root)
         for line in self.splits.skipped:
             self.log(f"skipped {line}")
