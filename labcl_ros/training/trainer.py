@@ -131,6 +131,10 @@ class Trainer:
         if checkpoint is not None:
             self._restore(checkpoint.model, checkpoint.training_state)
             self.log(f"resumed from {resume} at epoch {self.epoch + 1}, step {self.step}")
+            before = checkpoint.metadata.get("train_config") or {}
+            changed = sorted(k for k, v in config.to_dict().items() if k in before and before[k] != v)
+            if changed:
+                self.log(f"note: the resumed run changes {', '.join(changed)}; it no longer repeats the original")
         self.network: torch.nn.Module = self.model
         if self.context.enabled:
             device_ids = [self.device.index] if self.device.type == "cuda" else None
