@@ -202,8 +202,14 @@ def node_available() -> bool:
     return importlib.util.find_spec("labcl_ros.tools.node") is not None
 
 
-def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, runs: int, warmup: int, rate_hz: float,
-                 threads: int) -> dict[str, Any]:
+def node_backend_parameter() -> bool:
+    from labcl_ros.ros.parameters import PARAMETERS_BY_NAME
+
+    return "backend" in PARAMETERS_BY_NAME
+
+
+def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, backend: str, runs: int, warmup: int,
+                 rate_hz: float, threads: int) -> dict[str, Any]:
     """End to end through the real `labcl_node` in its own process: a frame published
     (reliable, over DDS on this host) to its junctions and slots received back.
 
@@ -225,6 +231,11 @@ def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, runs: in
     command = [sys.executable, "-m", "labcl_ros.tools.node", "--ros-args", "-p", f"model_path:={choice.checkpoint}",
                "-p", "device:=cpu", "-r", f"image:={topics['image']}", "-r", f"junctions:={topics['junctions']}",
                "-r", f"slots:={topics['slots']}", "-r", f"/diagnostics:={topics['diagnostics']}"]
+    if node_backend_parameter():
+        command += ["-p", f"backend:={backend}"]
+    elif backend != "torch":
+        LOG.warning("labcl_node has no 'backend' parameter: it runs the torch backend")
+        backend = "torch"
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node("labcl_bench", context=context)
@@ -310,6 +321,7 @@ def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, runs: in
                       "answered_per_second": len(open_loop) / (finished - start),
                       **({"latency_ms": Timing.of(open_loop).as_dict()} if open_loop else {})},
         "image": f"{raw.width} x {raw.height} {raw.encoding}, reliable",
+        "backend": backend,
     }
     return result
 
@@ -339,14 +351,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             matmul = matmul_rate(device=detector.device, dtype=low_precision)
         rules = compare_rules(RULE_JUNCTION_COUNTS, config.grid_size, args.runs, args.warmup)
         ablation_rows = ablation(detector, image, args.runs, args.warmup) if args.ablation else None
-        node = (node_latency(choice, image, args.encoding, args.runs, args.warmup, args.node_rate, threads)
-                if args.node else None)
+        node = (node_latency(choice, image, args.encoding, args.backend, args.runs, args.warmup, args.node_rate,
+                             threads) if args.node else None)
     junctions = len(detector.detect(image).junctions)
     if node is not None:
         # What the node adds over converting and detecting in this process; both sides ran on the
         # same cores, the node's in another process, so on a busy machine this is rough.
         in_process = stages["image_conversion"].median_ms + stages["detect"].median_ms
-        node["added_over_detector_median_ms"] = node["closed_loop_ms"]["median_ms"] - in_process
+        node["added_over_detector_median_ms"] = (node["closed_loop_ms"]["median_ms"] - in_process
+                                                 if node["backend"] == args.backend else None)
         node["targets"] = {"fps": ISSUE_TARGETS["node_fps"], "added_median_ms": ISSUE_TARGETS["node_added_median_ms"]}
     best_batch = max(fps, key=fps.get)
     matmul_precision = args.precision if args.backend == "torch" else "fp32"
@@ -441,14 +454,16 @@ def format_report(report: dict[str, Any]) -> str:
         closed, open_loop = node["closed_loop_ms"], node["open_loop"]
         lines += [
             "",
-            f"node      {node['image']}, published to junctions and slots received:",
+            f"node      {node['image']}, {node['backend']} backend, published to junctions and slots received:",
             f"          closed loop {closed['median_ms']:.2f} ms median, {closed['p95_ms']:.2f} ms p95 "
             f"({node['closed_loop_fps']:.1f} frames per second; target >= {node['targets']['fps']:.0f})",
             f"          open loop at {open_loop['rate_hz']:.0f} Hz: {open_loop['answered']} of {open_loop['sent']} "
             f"answered, {open_loop['answered_per_second']:.1f} per second"
             + (f", {open_loop['latency_ms']['median_ms']:.2f} ms median" if "latency_ms" in open_loop else ""),
-            f"          added over conversion + Detector.detect here: {node['added_over_detector_median_ms']:.2f} ms "
-            f"median (target <= {node['targets']['added_median_ms']:.0f})",
+            "          added over conversion + Detector.detect here: "
+            + (f"{node['added_over_detector_median_ms']:.2f} ms median" if node["added_over_detector_median_ms"]
+               is not None else f"not compared (the node ran the {node['backend']} backend)")
+            + f" (target <= {node['targets']['added_median_ms']:.0f})",
         ]
     if "paper_rtx4090_ms" in report:
         paper = report["paper_rtx4090_ms"]

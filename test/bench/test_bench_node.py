@@ -18,5 +18,5 @@ def test_node_round_trip_is_measured(tiny_checkpoint, tmp_path, capsys):
     node = json.loads(out.read_text())["node"]
     assert node["closed_loop_ms"]["runs"] == 3 and node["closed_loop_ms"]["median_ms"] > 0
     assert node["open_loop"]["sent"] == 3 and 1 <= node["open_loop"]["answered"] <= 3
-    assert "added_over_detector_median_ms" in node
+    assert node["backend"] == "torch" and isinstance(node["added_over_detector_median_ms"], float)
     assert "closed loop" in capsys.readouterr().out

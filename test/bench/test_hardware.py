@@ -26,9 +26,9 @@ def test_peak_resident_memory_sees_an_allocation():
         "import numpy as np\n"
         "from labcl_ros.bench.hardware import peak_resident_mb\n"
         "before = peak_resident_mb()\n"
-        "block = np.ones(200 * 1024 * 1024, dtype=np.uint8)\n"
+        "block = np.ones(256 * 1024 * 1024, dtype=np.uint8)\n"
         "print(before, peak_resident_mb())\n"
     )
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
     before, after = map(float, result.stdout.split())
-    assert before > 0 and after - before >= 180
+    assert before > 0 and after - before >= 200  # of the 256 MiB
