@@ -69,11 +69,18 @@ class ModelChoice:
 
 
 def _shipped_architecture_file() -> Path | None:
-    package_root = Path(labcl_ros.__file__).resolve().parents[1]
-    for candidate in (Path.cwd() / SHIPPED_ARCHITECTURE, package_root / SHIPPED_ARCHITECTURE):
+    """config/train_cpu.yaml here, in the source tree, or in the colcon-installed share folder."""
+    source_tree = Path(labcl_ros.__file__).resolve().parents[1]
+    for candidate in (Path.cwd() / SHIPPED_ARCHITECTURE, source_tree / SHIPPED_ARCHITECTURE):
         if candidate.is_file():
             return candidate
-    return None
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+        installed = Path(get_package_share_directory("labcl_ros")) / SHIPPED_ARCHITECTURE
+    except (ImportError, PackageNotFoundError, OSError, ValueError):
+        return None
+    return installed if installed.is_file() else None
 
 
 def _model_config_from_yaml(path: Path) -> ModelConfig:
