@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
+from pathlib import Path
 
+import numpy as np
+import pytest
 import torch
 
-from labcl_ros.bench.hardware import cpu_flags, cpu_supports_bf16, matmul_rate
+from labcl_ros.bench.hardware import cpu_flags, cpu_supports_bf16, matmul_rate, peak_resident_mb
 
 
 def test_matmul_rate_reports_median_and_best():
@@ -20,15 +21,18 @@ def test_bf16_support_follows_the_cpu_flags():
     assert matmul_rate(size=64, repeats=2, dtype=torch.bfloat16).best > 0
 
 
-def test_peak_resident_memory_sees_an_allocation():
-    """In a fresh process, whose peak is not already above the allocation."""
-    script = (
-        "import numpy as np\n"
-        "from labcl_ros.bench.hardware import peak_resident_mb\n"
-        "before = peak_resident_mb()\n"
-        "block = np.ones(256 * 1024 * 1024, dtype=np.uint8)\n"
-        "print(before, peak_resident_mb())\n"
-    )
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
-    before, after = map(float, result.stdout.split())
-    assert before > 0 and after - before >= 200  # of the 256 MiB
+def _status_mib(field: str) -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1]) / 1024.0  # the kernel writes kB
+    raise AssertionError(f"no {field} in /proc/self/status")
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="needs Linux /proc")
+def test_peak_resident_memory_lies_between_the_resident_and_the_virtual_peak():
+    """At least what is resident now, at most the largest address space so far (a unit slip
+    of 1024 either way fails one side)."""
+    block = np.ones(64 * 1024 * 1024, dtype=np.uint8)  # 64 MiB, touched
+    peak = peak_resident_mb()
+    assert block[-1] == 1
+    assert _status_mib("VmRSS") * 0.99 <= peak <= _status_mib("VmPeak")
