@@ -102,8 +102,10 @@ class Detector:
         self.metadata = checkpoint.metadata
         self.model_config = checkpoint.model.config
         self.device = resolve_device(device, require_device)
-        self.network = InferenceNet(checkpoint.model).eval().to(self.device)
-        self.backend: Backend = make_backend(backend, self.network, self.input_size, self.device)
+        # The backend keeps what it runs (a fused copy, or an ONNX session); the network itself is
+        # not kept, so the weights are held once.
+        network = InferenceNet(checkpoint.model).eval().to(self.device)
+        self.backend: Backend = make_backend(backend, network, self.input_size, self.device)
         self._config = config or DetectorConfig()
         self._config.validate()
 
