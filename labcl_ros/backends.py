@@ -22,8 +22,9 @@ import torch
 from torch import nn
 from torch.fx.experimental.optimization import fuse as fx_fuse_conv_bn
 
+from labcl_ros.config import BACKENDS
+
 LOG = logging.getLogger(__name__)
-BACKENDS = ("torch", "onnx")
 PRECISIONS = ("fp32", "bf16", "fp16")
 # Largest absolute difference between the ONNX Runtime and torch fp32 outputs that
 # test/test_backends.py accepts; every channel of the packed map lies in [-1, 1].

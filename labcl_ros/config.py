@@ -20,6 +20,10 @@ import yaml
 T = TypeVar("T")
 
 
+# Inference backends of the Detector (labcl_ros.backends); here so that parameter checks need no torch.
+BACKENDS = ("torch", "onnx")
+
+
 class ConfigError(ValueError):
     """A configuration file or mapping that cannot be used; the message names key and source."""
 

@@ -63,6 +63,7 @@ class ReplayOptions:
     frame_id: str = "base_link"  # of the outputs, as the node's `frame_id` parameter
     model: Path | None = None  # None: the shipped model
     device: str = "cpu"
+    backend: str = "torch"
     debug_image: bool = False
     frames_dir: Path | None = None  # annotated PNGs, <frame name>.png
     video: Path | None = None  # MP4 of the annotated frames
@@ -117,7 +118,7 @@ def replay(options: ReplayOptions, detector: Detector | None = None,
     into arbitrary code, so the half-written outputs are always removed (ReplayStoppedError)."""
     check_outputs_free(options)
     if detector is None:
-        detector = Detector(options.model, options.config, options.device)
+        detector = Detector(options.model, options.config, options.device, backend=options.backend)
     else:
         detector.config = options.config
     with ImageBag(options.in_bag, options.topic) as bag:

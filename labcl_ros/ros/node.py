@@ -85,7 +85,8 @@ class LabclNode(Node):
             self._settings = settings_from_values(self._parameter_values())
             # CheckpointError / DeviceError at start: a node without its model must not run.
             self.detector = Detector(self._settings.model_path or None, self._settings.detector,
-                                     self._settings.device, self._settings.require_device)
+                                     self._settings.device, self._settings.require_device,
+                                     self._settings.backend)
         except Exception:
             super().destroy_node()  # no half-made node left in the graph (its parameter services)
             raise

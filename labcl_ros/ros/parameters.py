@@ -16,7 +16,7 @@ from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
-from labcl_ros.config import ConfigError, DetectorConfig, from_dict, load_yaml, short_repr
+from labcl_ros.config import BACKENDS, ConfigError, DetectorConfig, from_dict, load_yaml, short_repr
 
 NODE_NAME = "labcl_node"
 QOS_RELIABILITY_CHOICES = ("auto", "reliable", "best_effort")
@@ -107,6 +107,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "CUDA is missing). Read only", read_only=True, choices=(*DEVICE_CHOICES, "cuda:N")),
     ParameterSpec("require_device", False, "Refuse to start when the device asked for is not available, instead "
                   "of falling back to the CPU. Read only", read_only=True),
+    ParameterSpec("backend", "torch", "Inference backend: torch, or onnx (ONNX Runtime, exported from the "
+                  "checkpoint at start). Read only", read_only=True, choices=BACKENDS),
     ParameterSpec("compressed", False, "Subscribe to image/compressed (sensor_msgs/CompressedImage, JPEG or "
                   "PNG) instead of image (sensor_msgs/Image). Read only", read_only=True),
     ParameterSpec("qos_reliability", "auto", "Reliability of the image subscription; auto follows the image "
@@ -126,6 +128,7 @@ class NodeSettings:
     model_path: str = ""
     device: str = "auto"
     require_device: bool = False
+    backend: str = "torch"
     compressed: bool = False
     qos_reliability: str = "auto"
     frame_id: str = "base_link"
@@ -148,6 +151,8 @@ def settings_from_values(values: dict[str, Any], source: str = "parameters") -> 
             raise ConfigError(f"{source}: '{spec.name}' must be {type(spec.default).__name__}, got {short_repr(value)}")
         if spec.range is not None and not spec.range[0] <= value <= spec.range[1]:
             raise ConfigError(f"{source}: '{spec.name}' = {value} is outside [{spec.range[0]}, {spec.range[1]}]")
+    if merged["backend"] not in BACKENDS:
+        raise ConfigError(f"{source}: 'backend' must be one of {', '.join(BACKENDS)}, got '{merged['backend']}'")
     if merged["qos_reliability"] not in QOS_RELIABILITY_CHOICES:
         raise ConfigError(f"{source}: 'qos_reliability' must be one of {', '.join(QOS_RELIABILITY_CHOICES)}, "
                           f"got '{merged['qos_reliability']}'")
@@ -161,7 +166,7 @@ def settings_from_values(values: dict[str, Any], source: str = "parameters") -> 
         detector.validate()
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from exc
-    plain = {name: merged[name] for name in ("model_path", "device", "require_device", "compressed",
+    plain = {name: merged[name] for name in ("model_path", "device", "require_device", "backend", "compressed",
                                              "qos_reliability", "frame_id", "publish_debug_image")}
     return NodeSettings(**plain, detector=detector)
 

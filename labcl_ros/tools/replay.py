@@ -123,7 +123,8 @@ def _replay(args: argparse.Namespace) -> int:
     options = ReplayOptions(
         in_bag=args.in_bag, out_bag=args.out, topic=args.topic, storage=args.storage, config=settings.detector,
         frame_id=settings.frame_id, model=args.model or (Path(settings.model_path) if settings.model_path else None),
-        device=args.device or settings.device, debug_image=args.debug_image or settings.publish_debug_image,
+        device=args.device or settings.device, backend=settings.backend,
+        debug_image=args.debug_image or settings.publish_debug_image,
         frames_dir=args.frames_dir, video=args.video, pred_dir=args.pred_dir, labels_dir=args.labels_dir,
         batch_size=args.batch_size, progress=not args.no_progress)
     if options.model is None and not default_model_path().is_file():

@@ -490,3 +490,14 @@ def test_input_topic_follows_remapping(context, tiny_checkpoint, compressed, rem
         assert any(name == topic for name, _ in node.get_subscriber_names_and_types_by_node("labcl_node", "/"))
     finally:
         node.destroy_node()
+
+
+def test_backend_parameter_selects_onnx_runtime(context, tiny_checkpoint) -> None:
+    pytest.importorskip("onnxruntime")
+    node = LabclNode(context=context, parameter_overrides=[Parameter("model_path", value=str(tiny_checkpoint)),
+                                                           Parameter("backend", value="onnx")])
+    try:
+        assert node.detector.backend.name == "onnx"
+        assert node.get_parameter("backend").value == "onnx"
+    finally:
+        node.destroy_node()

@@ -67,7 +67,7 @@ def test_ranges_are_the_ones_validate_enforces(name: str) -> None:
 
 
 def test_read_only_parameters_say_so() -> None:
-    for name in ("model_path", "device", "require_device", "compressed", "qos_reliability"):
+    for name in ("model_path", "device", "require_device", "backend", "compressed", "qos_reliability"):
         descriptor = PARAMETERS_BY_NAME[name].descriptor()
         assert descriptor.read_only and "read only" in descriptor.description.lower()
     for name in ("frame_id", "publish_debug_image"):
@@ -81,6 +81,7 @@ def test_read_only_parameters_say_so() -> None:
         ({"decode.score_threshold": "high"}, "'decode.score_threshold' must be float"),
         ({"publish_debug_image": 1}, "'publish_debug_image' must be bool"),
         ({"qos_reliability": "sometimes"}, "'qos_reliability' must be one of"),
+        ({"backend": "tensorrt"}, "'backend' must be one of torch, onnx"),
         ({"decode.threshold": 0.3}, "unknown parameter 'decode.threshold'"),
     ],
 )
