@@ -1,7 +1,8 @@
 # The model we ship (labcl_light_synth.pt): the paper's losses and schedule on a light backbone
 # at 256 px, G 16, sized to train on two otherwise idle CPU cores in about an hour on synthetic
 # data: 1,000 training images x 16 epochs = 2,000 steps of 8 images (3 views each) at about
-# 1.5-1.8 s a step with 2 threads, plus about 5 s of validation per epoch.
+# 1.2-1.3 s a step with 2 threads (measured: 175 steps in 217 s at load 2.5), plus a few seconds
+# of validation per epoch: about 45 minutes idle, 60-90 minutes on a shared machine.
 #   labcl_synth --out data/synth --count 1120 --seed 1 --test-fraction 0.1
 #   labcl_train --config config/train_cpu.yaml --data data/synth --out runs/cpu --threads 2
 model:
