@@ -46,8 +46,8 @@ from labcl_ros.config import ConfigError, from_dict, load_yaml
 from labcl_ros.data.synth import render_scene
 from labcl_ros.detector import Detector, DeviceError, default_model_path
 from labcl_ros.imaging import SUPPORTED_ENCODINGS
-from labcl_ros.model.checkpoint import CheckpointError, save_checkpoint
-from labcl_ros.model.network import LaBCLNet, ModelConfig
+from labcl_ros.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from labcl_ros.model.network import InferenceNet, LaBCLNet, ModelConfig
 
 PROG = "labcl_bench"
 LOG = logging.getLogger(__name__)
@@ -139,12 +139,13 @@ def torch_options(args: argparse.Namespace) -> TorchOptions:
                         precision=args.precision)
 
 
-def ablation(detector: Detector, image: np.ndarray, runs: int, warmup: int) -> list[dict[str, Any]]:
+def ablation(detector: Detector, network: torch.nn.Module, image: np.ndarray, runs: int,
+             warmup: int) -> list[dict[str, Any]]:
     """Forward latency of each backend option on the same batch, and its largest output
     difference from plain eager fp32 (as `Detector.forward` returns it)."""
     batch = detector.preprocess([image])
-    plain = TorchBackend(detector.network, detector.device, TorchOptions(fuse_batchnorm=False, channels_last=False))
-    default = TorchBackend(detector.network, detector.device, TorchOptions())
+    plain = TorchBackend(network, detector.device, TorchOptions(fuse_batchnorm=False, channels_last=False))
+    default = TorchBackend(network, detector.device, TorchOptions())
     reference = plain(batch)
 
     def autograd_on() -> np.ndarray:
@@ -154,14 +155,14 @@ def ablation(detector: Detector, image: np.ndarray, runs: int, warmup: int) -> l
         ("eager fp32, autograd on (no inference_mode)", autograd_on),
         ("eager fp32, inference_mode", lambda: plain(batch)),
     ]
-    fused = TorchBackend(detector.network, detector.device, TorchOptions(channels_last=False))
+    fused = TorchBackend(network, detector.device, TorchOptions(channels_last=False))
     variants.append(("+ BN fused", lambda: fused(batch)))
     variants.append(("+ BN fused + channels_last (default)", lambda: default(batch)))
     if detector.device.type == "cuda" or cpu_supports_bf16():
-        bf16 = TorchBackend(detector.network, detector.device, TorchOptions(precision="bf16"))
+        bf16 = TorchBackend(network, detector.device, TorchOptions(precision="bf16"))
         variants.append(("+ BN fused + channels_last + bf16 autocast", lambda: bf16(batch)))
     try:
-        onnx = OnnxBackend.from_network(detector.network, detector.input_size, detector.device)
+        onnx = OnnxBackend.from_network(network, detector.input_size, detector.device)
         variants.append(("onnxruntime", lambda: onnx(batch)))
     except BackendUnavailableError as exc:
         LOG.warning("ablation without onnxruntime: %s", exc)
@@ -342,11 +343,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         choice = choose_model(args, Path(folder))
         detector = Detector(choice.checkpoint, device=args.device, require_device=args.device != "auto",
                             backend=args.backend)
+        # The Detector keeps only its backend's copy; options and counts start from the plain network.
+        network = InferenceNet(load_checkpoint(choice.checkpoint).model).eval().to(detector.device)
         if args.backend == "torch" and torch_options(args) != TorchOptions():
-            detector.backend = TorchBackend(detector.network, detector.device, torch_options(args))
+            detector.backend = TorchBackend(network, detector.device, torch_options(args))
         config = detector.model_config
         example = detector.preprocess([image]).to(detector.device)
-        cost = count_cost(detector.network, example)
+        cost = count_cost(network, example)
         stages = detector_stages(detector, image, args.runs, args.warmup, args.encoding)
         peak_mb = {"after_batch_1": peak_resident_mb()}
         fps = batch_throughput(detector, image, args.batch_sizes, max(3, args.runs // 4), args.warmup)
@@ -357,7 +360,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if args.backend == "torch" and low_precision is not None:
             matmul = matmul_rate(device=detector.device, dtype=low_precision)
         rules = compare_rules(RULE_JUNCTION_COUNTS, config.grid_size, args.runs, args.warmup)
-        ablation_rows = ablation(detector, image, args.runs, args.warmup) if args.ablation else None
+        ablation_rows = ablation(detector, network, image, args.runs, args.warmup) if args.ablation else None
         node = (node_latency(choice, image, args.encoding, args.backend, args.runs, args.warmup, args.node_rate,
                              threads) if args.node else None)
     junctions = len(detector.detect(image).junctions)
