@@ -1,8 +1,8 @@
 # The model we ship (labcl_light_synth.pt): the paper's losses and schedule on a light backbone
-# at 256 px, G 16, sized to train on two otherwise idle CPU cores in about an hour on synthetic
-# data: 1,000 training images x 16 epochs = 2,000 steps of 8 images (3 views each) at about
-# 1.2-1.3 s a step with 2 threads (measured: 175 steps in 217 s at load 2.5), plus a few seconds
-# of validation per epoch: about 45 minutes idle, 60-90 minutes on a shared machine.
+# at 256 px, G 16, sized for two CPU cores: 1,000 training images x 24 epochs = 3,000 steps of
+# 8 images (3 views each). Measured with 2 threads: 0.8 s a step on a quiet machine (175 steps
+# in 134-144 s), 1.2-2.8 s when shared, plus a few seconds of validation per epoch: about
+# 40 minutes quiet, 60-90 minutes on a busy shared machine.
 #   labcl_synth --out data/synth --count 1120 --seed 1 --test-fraction 0.1
 #   labcl_train --config config/train_cpu.yaml --data data/synth --out runs/cpu --threads 2
 model:
@@ -14,7 +14,7 @@ model:
   projector_out: 128
   prototype_hidden: 256
 backbone_weights: null
-epochs: 16
+epochs: 24
 batch_size: 8
 lr: 1.0e-3
 lr_decay_at: [0.8, 0.9]
