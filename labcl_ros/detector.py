@@ -75,6 +75,22 @@ class Detection:
         return self.slots.polygon * np.array([width, height], dtype=np.float64)
 
 
+def image_slots(junctions: Junctions, image_size: tuple[int, int], config: DetectorConfig) -> Slots:
+    """Slot inference for one image: the slot depths in metres become normalised units."""
+    metres_per_unit = config.geometry.metres_per_pixel * (image_size[0] + image_size[1]) / 2.0
+    return infer_slots(junctions, config.slots, metres_per_unit)
+
+
+def above_threshold(detection: Detection, threshold: float, config: DetectorConfig) -> Detection:
+    """Exactly what `detect` returns with `decode.score_threshold = threshold` (at or above the one
+    the detection was decoded with): the score test and DMPR-PS's NMS commute, and the slots are
+    inferred again, since a junction below the threshold may block a slot between two above it."""
+    keep = np.nonzero(detection.junctions.score >= threshold)[0]
+    junctions = detection.junctions.select(keep)
+    return Detection(junctions, image_slots(junctions, detection.image_size, config), detection.image_size,
+                     dict(detection.timings))
+
+
 def vehicle_junctions(detection: Detection, config: DetectorConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """x, y (metres) and yaw (rad) of each junction in the vehicle frame."""
     u, v, angle = detection.junction_pixels()
@@ -162,8 +178,7 @@ class Detector:
             t3 = time.perf_counter()
             junctions = decode_junctions(prediction, config.decode)
             t4 = time.perf_counter()
-            metres_per_unit = config.geometry.metres_per_pixel * (width + height) / 2.0
-            slots = infer_slots(junctions, config.slots, metres_per_unit)
+            slots = image_slots(junctions, (width, height), config)
             t5 = time.perf_counter()
             timings = {"preprocess": (t1 - t0) * share, "forward": (t2 - t1) * share,
                        "decode": t4 - t3, "slots": t5 - t4}

@@ -10,7 +10,14 @@ import pytest
 import torch
 
 from labcl_ros.config import ConfigError, DecodeConfig, DetectorConfig
-from labcl_ros.detector import Detector, DeviceError, default_model_path, resolve_device, vehicle_junctions
+from labcl_ros.detector import (
+    Detector,
+    DeviceError,
+    above_threshold,
+    default_model_path,
+    resolve_device,
+    vehicle_junctions,
+)
 from labcl_ros.model.checkpoint import CheckpointError
 
 torch.set_num_threads(1)
@@ -143,3 +150,22 @@ def test_missing_model_names_the_file(tmp_path) -> None:
         Detector(tmp_path / "absent.pt")
     assert default_model_path().name == "labcl_light_synth.pt"
     assert default_model_path().parent.name == "models"
+
+
+def test_above_threshold_equals_detecting_at_that_threshold(tiny_checkpoint) -> None:
+    """Thresholding a low-threshold detection gives exactly the detection at the higher threshold,
+    slots included (they are inferred again, so low junctions cannot block them)."""
+    rng = np.random.default_rng(5)
+    image = rng.integers(0, 255, (300, 300, 3), dtype=np.uint8)
+    low_config = DetectorConfig(decode=DecodeConfig(score_threshold=0.0))
+    low = Detector(tiny_checkpoint, low_config, device="cpu").detect(image)
+    counts = []
+    for threshold in (0.3, 0.5, 0.6):
+        config = DetectorConfig(decode=DecodeConfig(score_threshold=threshold))
+        direct = Detector(tiny_checkpoint, config, device="cpu").detect(image)
+        derived = above_threshold(low, threshold, config)
+        np.testing.assert_array_equal(derived.junctions.xy, direct.junctions.xy)
+        np.testing.assert_array_equal(derived.slots.pairs, direct.slots.pairs)
+        np.testing.assert_allclose(derived.slots.polygon, direct.slots.polygon)
+        counts.append((len(direct.junctions), len(direct.slots)))
+    assert any(slots for _, slots in counts), f"no slots to compare: {counts}"

@@ -9,10 +9,11 @@ sweep the threshold; precision and recall are reported at the detector config's 
 Predictions are written as raw DMPR label JSON with a trailing score, so `--gt/--pred` on the
 written folder reproduces the numbers. Bad or missing files are reported by name and skipped.
 
-As in DMPR-PS, slots are inferred once from the junctions above the sweep floor and then swept by
-their own score (the smaller of their two junction scores). Junction NMS commutes with the
-threshold, so the junctions at the operating point are exactly the node's; a slot can differ
-only where a junction scoring below the operating threshold lies between its two ends.
+At and above the operating threshold the scored slots are exactly the node's: they are inferred
+again from the junctions above it (a low-scoring junction between two ends would otherwise block
+a slot that the node publishes). Below it, as in DMPR-PS, the curve sweeps the slots inferred
+from all junctions above the floor by their own score (the smaller of their two junction scores).
+Junction NMS commutes with the threshold, so the junctions at the operating point are the node's.
 """
 
 from __future__ import annotations
@@ -24,6 +25,9 @@ import logging
 import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
 
 from labcl_ros.config import ConfigError, DetectorConfig, from_dict, load_yaml
 from labcl_ros.data.dataset import ImageError, SampleIndex, find_samples, load_samples, read_image, split_dir
@@ -31,6 +35,10 @@ from labcl_ros.data.labels import PS2_IMAGE_SIZE, LabelError, parse_prediction, 
 from labcl_ros.evaluation.matching import EvalConfig
 from labcl_ros.evaluation.metrics import ImageResult, evaluate_image, summarise, summarise_by_category
 from labcl_ros.evaluation.report import format_categories, format_overall, pr_figure, summary_dict
+from labcl_ros.structures import Slots
+
+if TYPE_CHECKING:
+    from labcl_ros.detector import Detection
 
 PROG = "labcl_eval"
 LOG = logging.getLogger(__name__)
@@ -171,14 +179,30 @@ def _detect_and_score(args: argparse.Namespace, detector_config: DetectorConfig,
             detections = detector.detect_batch([image for _, image, _ in loaded])
             for (sample, _, truth), detection in zip(loaded, detections):
                 stem = sample.image_path.stem
+                slots = _scored_slots(detection, config.score_threshold, sweep_config)
                 write_json(predictions_dir / f"{stem}.json",
-                           prediction_dict(detection.junctions, detection.slots, detection.image_size))
-                results.append(evaluate_image(stem, detection.junctions, detection.slots.pairs,
-                                              detection.slots.score, truth, config, sample.category))
+                           prediction_dict(detection.junctions, slots, detection.image_size))
+                results.append(evaluate_image(stem, detection.junctions, slots.pairs, slots.score, truth, config,
+                                              sample.category))
             progress.update(len(batch))
     sources = {"mode": "detect", "checkpoint": str(checkpoint), "data": str(args.data), "split": args.split,
                "params": str(args.params) if args.params else None, "device": str(detector.device)}
     return results, skipped, sources
+
+
+def _scored_slots(detection: Detection, threshold: float, config: DetectorConfig) -> Slots:
+    """The node's slots at the operating threshold (indices into all decoded junctions), then the
+    floor's slots scoring below it, for the lower part of the curve."""
+    from labcl_ros.detector import above_threshold  # torch only where detection runs
+
+    keep = np.nonzero(detection.junctions.score >= threshold)[0]
+    node = above_threshold(detection, threshold, config).slots
+    low = detection.slots.score < threshold
+    return Slots(a=np.concatenate([keep[node.a], detection.slots.a[low]]),
+                 b=np.concatenate([keep[node.b], detection.slots.b[low]]),
+                 score=np.concatenate([node.score, detection.slots.score[low]]),
+                 kind=np.concatenate([node.kind, detection.slots.kind[low]]),
+                 polygon=np.concatenate([node.polygon, detection.slots.polygon[low]]))
 
 
 def _label_files(root: Path, split: str) -> tuple[dict[str, Path], dict[str, str | None], dict[str, Path]]:
