@@ -17,7 +17,7 @@ labcl_node:
     publish_debug_image: false   # publish debug_image (bgr8) with the detections drawn
 
     decode:
-      score_threshold: 0.5       # junction confidence a grid cell needs
+      score_threshold: 0.98      # junction confidence a grid cell needs (chosen for the shipped model)
       boundary: 0.05             # drop junctions within this fraction of the image border
       nms_distance: 0.0625       # merge junctions closer than this (fraction of the image)
 

@@ -42,7 +42,10 @@ def short_repr(value: Any) -> str:
 class DecodeConfig:
     """Turning the G x G head outputs into junctions (DMPR-PS `get_predicted_points`)."""
 
-    score_threshold: float = 0.5
+    # Chosen for the shipped model on its validation split (best junction F1 on a plateau from
+    # 0.97 to 0.99). Logit compensation trains with log q_k added, so the plain logits used at
+    # inference score junctions high: a model trained this way needs a high threshold.
+    score_threshold: float = 0.98
     # DMPR-PS drops junctions within 5 % of the border: labels there are unreliable.
     boundary: float = 0.05
     # Two junctions closer than this in both x and y are one junction (1 / 16 of the image).

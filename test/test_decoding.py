@@ -61,7 +61,7 @@ def as_tuples(junctions: Junctions) -> list[tuple[float, float, float, float, in
 def test_single_junction_position_direction_shape_and_score() -> None:
     prediction = empty_map(16)
     put(prediction, row=3, col=5, score=0.9, x=0.25, y=0.75, direction=math.pi / 2, l_prob=0.7)
-    junctions = decode_junctions(prediction, DecodeConfig())
+    junctions = decode_junctions(prediction, DecodeConfig(score_threshold=0.5))
     assert len(junctions) == 1
     assert junctions.x[0] == pytest.approx(5.25 / 16)
     assert junctions.y[0] == pytest.approx(3.75 / 16)
@@ -73,7 +73,7 @@ def test_single_junction_position_direction_shape_and_score() -> None:
 def test_direction_is_atan2_of_unnormalised_sin_cos() -> None:
     prediction = empty_map(8)
     prediction[:, 4, 4] = [0.8, 0.2, 0.5, 0.5, -0.3, -0.3]
-    junctions = decode_junctions(prediction, DecodeConfig())
+    junctions = decode_junctions(prediction, DecodeConfig(score_threshold=0.5))
     assert junctions.direction[0] == pytest.approx(-3 * math.pi / 4)
     assert junctions.shape[0] == SHAPE_T
 
@@ -99,14 +99,14 @@ def test_score_threshold_is_inclusive() -> None:
 def test_boundary_filter(row: int, col: int, x: float, y: float, kept: bool) -> None:
     prediction = empty_map(16)
     put(prediction, row, col, score=0.9, x=x, y=y)
-    assert len(decode_junctions(prediction, DecodeConfig())) == int(kept)
+    assert len(decode_junctions(prediction, DecodeConfig(score_threshold=0.5))) == int(kept)
 
 
 def test_nms_keeps_the_higher_score_of_two_close_junctions() -> None:
     prediction = empty_map(16)
     put(prediction, 5, 5, score=0.6, x=0.9)
     put(prediction, 5, 6, score=0.9, x=0.1)  # 0.2 / 16 = 0.0125 apart
-    junctions = decode_junctions(prediction, DecodeConfig())
+    junctions = decode_junctions(prediction, DecodeConfig(score_threshold=0.5))
     assert len(junctions) == 1
     assert junctions.score[0] == 0.9
     assert junctions.x[0] == pytest.approx(6.1 / 16)
@@ -116,7 +116,7 @@ def test_nms_needs_closeness_in_both_axes() -> None:
     prediction = empty_map(16)
     put(prediction, 5, 5, score=0.6)
     put(prediction, 7, 5, score=0.9)  # same x, 2 / 16 = 0.125 apart in y
-    assert len(decode_junctions(prediction, DecodeConfig())) == 2
+    assert len(decode_junctions(prediction, DecodeConfig(score_threshold=0.5))) == 2
 
 
 def test_nms_distance_is_strict() -> None:
@@ -129,7 +129,7 @@ def test_nms_tie_keeps_the_earlier_junction_as_dmpr() -> None:
     prediction = empty_map(16)
     put(prediction, 5, 5, score=0.7, x=0.8, direction=0.0)
     put(prediction, 5, 6, score=0.7, x=0.2, direction=1.0)
-    junctions = decode_junctions(prediction, DecodeConfig())
+    junctions = decode_junctions(prediction, DecodeConfig(score_threshold=0.5))
     assert len(junctions) == 1
     assert junctions.direction[0] == pytest.approx(0.0)  # row-major first
 
@@ -143,7 +143,7 @@ def test_nms_suppressed_junction_still_suppresses() -> None:
 
 
 def test_empty_and_single_inputs() -> None:
-    assert len(decode_junctions(empty_map(16), DecodeConfig())) == 0
+    assert len(decode_junctions(empty_map(16), DecodeConfig(score_threshold=0.5))) == 0
     single = Junctions(x=[0.5], y=[0.5], direction=[0], shape=[0], score=[1])
     assert len(non_maximum_suppression(single, 0.0625)) == 1
     assert len(non_maximum_suppression(Junctions.empty(), 0.0625)) == 0
@@ -165,6 +165,6 @@ def test_vectorised_decoding_matches_dmpr_loops(grid: int, seed: int) -> None:
 def test_non_square_grid_uses_each_axis() -> None:
     prediction = np.zeros((6, 4, 8))
     prediction[:, 2, 3] = [0.9, 0.0, 0.5, 0.5, 1.0, 0.0]
-    junctions = decode_junctions(prediction, DecodeConfig())
+    junctions = decode_junctions(prediction, DecodeConfig(score_threshold=0.5))
     assert junctions.x[0] == pytest.approx(3.5 / 8)
     assert junctions.y[0] == pytest.approx(2.5 / 4)

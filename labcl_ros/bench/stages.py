@@ -145,7 +145,8 @@ def compare_rules(counts: Sequence[int], grid: int, runs: int, warmup: int, seed
     """Vectorised decoding and slot inference against the per-pair Python reference, for each
     junction count, in this run; checks on the way that both give the same slots."""
     rng = np.random.default_rng(seed)
-    decode_config, slot_config = DecodeConfig(), SlotConfig()
+    # Junction cells of the synthetic map score at least 0.5, the other cells at most 0.3.
+    decode_config, slot_config = DecodeConfig(score_threshold=0.5), SlotConfig()
     rows = []
     for count in counts:
         junctions = slot_row_junctions(count, rng)

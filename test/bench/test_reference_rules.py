@@ -78,6 +78,6 @@ def test_random_maps_decode_identically(seed, grid, threshold):
 def test_prediction_map_decodes_back_to_its_junctions():
     rng = np.random.default_rng(3)
     junctions = slot_row_junctions(12, rng)
-    decoded = decode_junctions(prediction_map(junctions, 16, rng), DecodeConfig())
+    decoded = decode_junctions(prediction_map(junctions, 16, rng), DecodeConfig(score_threshold=0.5))
     order = np.lexsort(((junctions.x * 16).astype(int), (junctions.y * 16).astype(int)))  # cells, row-major
     np.testing.assert_allclose(decoded.xy, junctions.xy[order], atol=1e-6)

@@ -343,7 +343,8 @@ def test_run_time_parameters_applied_and_refused(harness_factory, reference) -> 
     assert harness.node.settings.detector.decode.score_threshold == 0.5
     image = camera.frame_image(0, 600, 600)
     cloud = harness.send(publisher, camera.frame_message(0, 600, 600, "bgr8", 0, None))
-    expected = Detector(reference.model_path, DetectorConfig(), device="cpu").detect(image)
+    expected_config = DetectorConfig(decode=DecodeConfig(score_threshold=0.5))
+    expected = Detector(reference.model_path, expected_config, device="cpu").detect(image)
     assert cloud.header.frame_id == "odom" and cloud.width == len(expected.junctions) < 64
     np.testing.assert_allclose(cloud_points(cloud)["score"], expected.junctions.score, rtol=1e-5)
 

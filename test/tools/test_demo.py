@@ -84,7 +84,11 @@ def test_shortened_demo_against_the_node(tmp_path: Path, eager_checkpoint: Path)
     assert f"{FRAMES} frames played at 4 Hz, {len(answered)} answered" in result.stdout
     assert re.search(r"slots +\d+ of \d+ labelled found, \d+ predicted: precision", result.stdout)
     assert re.search(r"latency +publish -> slots received: median [\d.]+ ms, p95 [\d.]+ ms", result.stdout)
-    assert "subscribed to /image (Image, reliable)" in (out / "node.log").read_text()
+    # Reliable from the start, or (when the node came up before the player's publisher was seen)
+    # best effort first and then resubscribed to follow the reliable player.
+    node_log = (out / "node.log").read_text()
+    assert ("subscribed to /image (Image, reliable)" in node_log
+            or "image publishers on /image need reliable: resubscribing" in node_log), node_log
 
     # The node's recorded outputs are exactly what offline replay writes for the same frames.
     recorded = _by_stamp(out / "output_bag")

@@ -65,7 +65,7 @@ def test_gt_pred_end_to_end_with_categories_and_skipped_files(tmp_path: Path, ca
     (data / "testing" / "all" / "broken.jpg").write_bytes(b"not an image")
     (data / "testing" / "all" / "broken.json").write_text("{\"marks\": [[1, 2")  # bad JSON and bad image
 
-    assert main(["--gt", str(data), "--pred", str(pred), "--out", str(out)]) == 0
+    assert main(["--gt", str(data), "--pred", str(pred), "--out", str(out), "--threshold", "0.5"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["images"] == 3
     j, s = summary["junctions"], summary["slots"]
@@ -93,7 +93,7 @@ def test_gt_pred_end_to_end_with_categories_and_skipped_files(tmp_path: Path, ca
 
     # Now give the broken label a prediction: the bad label is reported by name, the rest still scored.
     (pred / "broken.json").write_text("{}")
-    assert main(["--gt", str(data), "--pred", str(pred), "--out", str(out)]) == 0
+    assert main(["--gt", str(data), "--pred", str(pred), "--out", str(out), "--threshold", "0.5"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["images"] == 3 and len(summary["skipped"]) == 2
     assert any("broken" in line and ("not an image" in line or "not valid JSON" in line)
@@ -111,7 +111,7 @@ def test_params_threshold_sets_the_operating_point(tmp_path: Path) -> None:
     summary = json.loads((out / "summary.json").read_text())
     assert summary["junctions"]["threshold"] == 0.3
     assert summary["slots"]["true_positives"] == 1
-    assert main(["--gt", str(data), "--pred", str(pred), "--out", str(out)]) == 0  # default 0.5
+    assert main(["--gt", str(data), "--pred", str(pred), "--out", str(out), "--threshold", "0.5"]) == 0  # default 0.5
     assert json.loads((out / "summary.json").read_text())["slots"]["true_positives"] == 0
 
 
