@@ -76,15 +76,25 @@ def parse_label(data: object, image_size: tuple[int, int] = (PS2_IMAGE_SIZE, PS2
     return GroundTruth(junctions, pairs.reshape(-1, 2))
 
 
-def read_label(path: str | Path, image_size: tuple[int, int] = (PS2_IMAGE_SIZE, PS2_IMAGE_SIZE)) -> GroundTruth:
-    path = Path(path)
+def _read_json(path: Path) -> object:
     try:
-        data = json.loads(path.read_text())
+        return json.loads(path.read_text())
     except OSError as exc:
         raise LabelError(f"{path}: cannot read ({exc.strerror or exc})") from exc
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise LabelError(f"{path}: not valid JSON ({exc})") from exc
-    return parse_label(data, image_size, path)
+
+
+def read_label(path: str | Path, image_size: tuple[int, int] = (PS2_IMAGE_SIZE, PS2_IMAGE_SIZE)) -> GroundTruth:
+    path = Path(path)
+    return parse_label(_read_json(path), image_size, path)
+
+
+def read_prediction(path: str | Path, image_size: tuple[int, int] = (PS2_IMAGE_SIZE, PS2_IMAGE_SIZE)
+                    ) -> tuple[Junctions, np.ndarray, np.ndarray]:
+    """A prediction file: junctions with scores, slot pairs (0-based) and slot scores."""
+    path = Path(path)
+    return parse_prediction(_read_json(path), image_size, path)
 
 
 def _mark_rows(junctions: Junctions, image_size: tuple[int, int]) -> list[list[float]]:

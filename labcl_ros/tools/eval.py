@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import logging
 import sys
 from collections.abc import Iterator, Sequence
@@ -31,7 +30,7 @@ import numpy as np
 
 from labcl_ros.config import ConfigError, DetectorConfig, from_dict, load_yaml
 from labcl_ros.data.dataset import ImageError, SampleIndex, find_samples, load_samples, read_image, split_dir
-from labcl_ros.data.labels import PS2_IMAGE_SIZE, LabelError, parse_prediction, prediction_dict, read_label, write_json
+from labcl_ros.data.labels import PS2_IMAGE_SIZE, LabelError, prediction_dict, read_label, read_prediction, write_json
 from labcl_ros.evaluation.matching import EvalConfig
 from labcl_ros.evaluation.metrics import ImageResult, evaluate_image, summarise, summarise_by_category
 from labcl_ros.evaluation.report import format_categories, format_overall, pr_figure, summary_dict
@@ -241,7 +240,7 @@ def _score_predictions(args: argparse.Namespace, config: EvalConfig) -> tuple[li
                 height, width = read_image(images[stem]).shape[:2]
                 size = (width, height)
             truth = read_label(label_path, size)
-            junctions, pairs, slot_scores = _read_prediction(predictions[stem], size)
+            junctions, pairs, slot_scores = read_prediction(predictions[stem], size)
         except (LabelError, ImageError) as exc:
             skipped.append(str(exc))
             continue
@@ -251,16 +250,6 @@ def _score_predictions(args: argparse.Namespace, config: EvalConfig) -> tuple[li
     sources = {"mode": "score", "gt": str(args.gt), "pred": str(args.pred), "split": args.split,
                "params": str(args.params) if args.params else None}
     return results, skipped, sources
-
-
-def _read_prediction(path: Path, size: tuple[int, int]) -> tuple:
-    try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise LabelError(f"{path}: cannot read ({exc.strerror or exc})") from exc
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise LabelError(f"{path}: not valid JSON ({exc})") from exc
-    return parse_prediction(data, size, path)
 
 
 def _report(args: argparse.Namespace, config: EvalConfig, results: list[ImageResult], skipped: list[str],
