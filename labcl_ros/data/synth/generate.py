@@ -6,6 +6,7 @@ and the split (also decided per index) does not depend on `count` or the number 
 
 from __future__ import annotations
 
+import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -78,8 +79,10 @@ def generate_dataset(out_dir: Path, count: int, seed: int, test_fraction: float 
     summary = SynthSummary(out_dir, 0, 0, 0, 0)
     bar = tqdm(total=count, desc="synth", unit="img", disable=not progress)
     if workers > 1:
-        # One OpenCV thread per worker: the workers already fill the cores.
-        with ProcessPoolExecutor(max_workers=workers, initializer=cv2.setNumThreads, initargs=(1,)) as pool:
+        # One OpenCV thread per worker: the workers already fill the cores. Spawned, not forked: a
+        # fork of a process with running threads (torch, OpenCV, DDS) can deadlock in the child.
+        with ProcessPoolExecutor(max_workers=workers, initializer=cv2.setNumThreads, initargs=(1,),
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
             results = pool.map(_write_one, jobs, chunksize=8)
             for result in results:
                 _add(summary, result)
