@@ -101,10 +101,24 @@ def test_a_valid_file_loads(tmp_path: Path) -> None:
     assert config.decode.score_threshold == 0.3
 
 
+ALIAS_BOMB = "\n".join(["a0: &a0 [x, y]"] + [f"a{k}: &a{k} [*a{k - 1}, *a{k - 1}]" for k in range(1, 41)])
+
+
+def _error_in_a_subprocess(script: str, path: Path) -> str:
+    """Run `script` on `path` in a fresh process with a time limit; its printed ConfigError."""
+    try:
+        result = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True,
+                                timeout=60, cwd=Path(__file__).resolve().parents[2])
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"the error message for an alias bomb in {path.name} hung")
+    assert result.returncode == 0, result.stderr
+    assert str(path) in result.stdout and len(result.stdout) < 2000
+    return result.stdout
+
+
 def test_a_yaml_alias_bomb_gives_a_short_error(tmp_path: Path) -> None:
     """Aliases nest one list 2^40 times in a few lines; quoting the value must not expand it."""
-    lines = ["a0: &a0 [x, y]"] + [f"a{k}: &a{k} [*a{k - 1}, *a{k - 1}]" for k in range(1, 41)]
-    path = _write(tmp_path, "\n".join(lines) + "\ndecode:\n  score_threshold: *a40\n")
+    path = _write(tmp_path, ALIAS_BOMB + "\ndecode:\n  score_threshold: *a40\n")
     script = (
         "import sys\n"
         "from labcl_ros.config import ConfigError, DetectorConfig, from_dict, load_yaml\n"
@@ -114,20 +128,12 @@ def test_a_yaml_alias_bomb_gives_a_short_error(tmp_path: Path) -> None:
         "except ConfigError as exc:\n"
         "    print(exc)\n"
     )
-    try:
-        result = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True,
-                                timeout=60, cwd=Path(__file__).resolve().parents[2])
-    except subprocess.TimeoutExpired:
-        pytest.fail("the error message for an alias bomb hung")
-    assert result.returncode == 0, result.stderr
-    assert "'decode.score_threshold' must be float" in result.stdout and str(path) in result.stdout
-    assert len(result.stdout) < 2000
+    assert "'decode.score_threshold' must be float" in _error_in_a_subprocess(script, path)
 
 
 def test_a_params_file_alias_bomb_gives_a_short_error(tmp_path: Path) -> None:
     """The same through the node's params file as `labcl_replay --params` reads it."""
-    lines = ["a0: &a0 [x, y]"] + [f"a{k}: &a{k} [*a{k - 1}, *a{k - 1}]" for k in range(1, 41)]
-    path = _write(tmp_path, "\n".join(lines) + "\nlabcl_node:\n  ros__parameters:\n    frame_id: *a40\n")
+    path = _write(tmp_path, ALIAS_BOMB + "\nlabcl_node:\n  ros__parameters:\n    frame_id: *a40\n")
     script = (
         "import sys\n"
         "from labcl_ros.config import ConfigError\n"
@@ -137,11 +143,4 @@ def test_a_params_file_alias_bomb_gives_a_short_error(tmp_path: Path) -> None:
         "except ConfigError as exc:\n"
         "    print(exc)\n"
     )
-    try:
-        result = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True,
-                                timeout=60, cwd=Path(__file__).resolve().parents[2])
-    except subprocess.TimeoutExpired:
-        pytest.fail("the error message for an alias bomb in a params file hung")
-    assert result.returncode == 0, result.stderr
-    assert "'frame_id' must be str" in result.stdout and str(path) in result.stdout
-    assert len(result.stdout) < 2000
+    assert "'frame_id' must be str" in _error_in_a_subprocess(script, path)
