@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -30,18 +29,16 @@ from sensor_msgs.msg import Image, PointCloud2
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
-from labcl_ros.config import ConfigError, from_dict, load_yaml
+from labcl_ros.config import ConfigError
 from labcl_ros.detector import DeviceError, default_model_path
 from labcl_ros.imaging import decode_raw
-from labcl_ros.model.checkpoint import CheckpointError, save_checkpoint
-from labcl_ros.model.network import LaBCLNet, ModelConfig
+from labcl_ros.model.checkpoint import CheckpointError
 from labcl_ros.ros.diagnostics import LATENCY_WINDOW
 from labcl_ros.ros.messages import debug_image, junction_cloud, raw_image, slot_markers
 from labcl_ros.ros.node import LabclNode
 
 NAMESPACE = "/labcl_latency"
 ANSWER_TIMEOUT_S = 30.0
-SHIPPED_ARCHITECTURE = Path(__file__).resolve().parents[2] / "config" / "train_cpu.yaml"
 
 
 def _median_p95_ms(seconds: np.ndarray) -> dict[str, float]:
@@ -154,19 +151,11 @@ def format_report(report: dict[str, Any], model: str) -> str:
     return "\n".join(lines)
 
 
-def _random_shipped_architecture(folder: Path) -> Path:
-    """Random weights in the shipped model's architecture: latency does not depend on the weights."""
-    config = from_dict(ModelConfig, load_yaml(SHIPPED_ARCHITECTURE).get("model"), str(SHIPPED_ARCHITECTURE), "model.")
-    torch.manual_seed(0)
-    return save_checkpoint(folder / "random_shipped_architecture.pt", LaBCLNet(config).eval(), inference_only=True)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m labcl_ros.ros.latency", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="\n".join(__doc__.splitlines()[2:]))
-    parser.add_argument("--model", type=Path, help="checkpoint (default: the shipped model, or random weights in "
-                        "its architecture from config/train_cpu.yaml while it is not there)")
+    parser.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")
     parser.add_argument("--frames", type=int, default=100, help=f"measured frames (at most {LATENCY_WINDOW - 10})")
     parser.add_argument("--size", type=int, default=600, help="square input size in pixels (default 600)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu)")
@@ -175,19 +164,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    with tempfile.TemporaryDirectory() as folder:
-        model = args.model or default_model_path()
-        label = str(model)
-        try:
-            if args.model is None and not model.is_file():
-                model = _random_shipped_architecture(Path(folder))
-                label = f"random weights in the architecture of {SHIPPED_ARCHITECTURE.name}"
-            report = measure_added_latency(model, args.frames, size=args.size, device=args.device,
-                                           debug=args.debug_image, score_threshold=args.score_threshold)
-        except (CheckpointError, ConfigError, DeviceError, ValueError, RuntimeError) as exc:
-            print(f"latency: error: {exc}", file=sys.stderr)
-            return 1
-    print(format_report(report, label))
+    model = args.model or default_model_path()
+    try:
+        report = measure_added_latency(model, args.frames, size=args.size, device=args.device,
+                                       debug=args.debug_image, score_threshold=args.score_threshold)
+    except (CheckpointError, ConfigError, DeviceError, ValueError, RuntimeError) as exc:
+        print(f"latency: error: {exc}", file=sys.stderr)
+        return 1
+    print(format_report(report, str(model)))
     return 0
 
 

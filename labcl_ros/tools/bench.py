@@ -1,7 +1,6 @@
 """`labcl_bench`: how fast detection runs here, stage by stage, and against what the machine allows.
 
-  labcl_bench                                  the shipped model (or its architecture, randomly
-                                               initialised, when the weights are not there yet)
+  labcl_bench                                  the shipped model
   labcl_bench --model PATH                     any checkpoint
   labcl_bench --config config/train_ps2.yaml   the architecture of a training config
   labcl_bench --backbone resnet50 --input-size 512
@@ -37,7 +36,6 @@ import cv2
 import numpy as np
 import torch
 
-import labcl_ros
 from labcl_ros.backends import BACKENDS, PRECISIONS, BackendUnavailableError, OnnxBackend, TorchBackend, TorchOptions
 from labcl_ros.bench.flops import count_cost
 from labcl_ros.bench.hardware import cpu_name, cpu_supports_bf16, matmul_rate, peak_resident_mb
@@ -51,7 +49,6 @@ from labcl_ros.model.network import InferenceNet, LaBCLNet, ModelConfig
 
 PROG = "labcl_bench"
 LOG = logging.getLogger(__name__)
-SHIPPED_ARCHITECTURE = Path("config") / "train_cpu.yaml"
 RULE_JUNCTION_COUNTS = (2, 5, 10, 20)
 # LaB-CL's reported inference time for ResNet-50 at 512 px on an RTX 4090 (the paper's table).
 PAPER_RESNET50_512_MS = 9.16
@@ -66,21 +63,6 @@ class BenchError(RuntimeError):
 class ModelChoice:
     checkpoint: Path
     weights: str  # what the figures were measured with, for the output
-
-
-def _shipped_architecture_file() -> Path | None:
-    """config/train_cpu.yaml here, in the source tree, or in the colcon-installed share folder."""
-    source_tree = Path(labcl_ros.__file__).resolve().parents[1]
-    for candidate in (Path.cwd() / SHIPPED_ARCHITECTURE, source_tree / SHIPPED_ARCHITECTURE):
-        if candidate.is_file():
-            return candidate
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-
-        installed = Path(get_package_share_directory("labcl_ros")) / SHIPPED_ARCHITECTURE
-    except (ImportError, PackageNotFoundError, OSError, ValueError):
-        return None
-    return installed if installed.is_file() else None
 
 
 def _model_config_from_yaml(path: Path) -> ModelConfig:
@@ -114,15 +96,7 @@ def choose_model(args: argparse.Namespace, folder: Path) -> ModelChoice:
         return ModelChoice(_random_checkpoint(config, folder),
                            f"random weights, {config.backbone} at {config.input_size} px")
     shipped = default_model_path()
-    if shipped.is_file():
-        return ModelChoice(shipped, f"shipped model {shipped.name}")
-    architecture = _shipped_architecture_file()
-    if architecture is None:
-        raise BenchError(f"the shipped model {shipped} is not there yet and neither is {SHIPPED_ARCHITECTURE} "
-                         "to take its architecture from; pass --model, --config or --backbone")
-    config = _model_config_from_yaml(architecture)
-    return ModelChoice(_random_checkpoint(config, folder),
-                       f"random weights, shipped architecture from {architecture} (shipped model not found)")
+    return ModelChoice(shipped, f"shipped model {shipped.name}")
 
 
 def bench_image(path: str | None) -> np.ndarray:

@@ -6,8 +6,8 @@ import argparse
 import json
 
 import pytest
-import yaml
 
+from labcl_ros.detector import default_model_path
 from labcl_ros.tools import bench
 
 
@@ -44,21 +44,11 @@ def test_bench_ablation_on_the_onnx_backend(tiny_checkpoint, tmp_path):
     assert variants["onnxruntime"]["max_abs_diff"] < 1e-4
 
 
-def test_random_weights_of_the_shipped_architecture_when_the_model_is_absent(tmp_path, monkeypatch,
-                                                                              tiny_model_config):
-    monkeypatch.setattr(bench, "default_model_path", lambda: tmp_path / "absent.pt")
-    monkeypatch.chdir(tmp_path)
+def test_default_is_the_shipped_model(tmp_path):
     args = argparse.Namespace(model=None, config=None, backbone=None, input_size=None)
-    monkeypatch.setattr(bench, "_shipped_architecture_file", lambda: None)
-    with pytest.raises(bench.BenchError, match="not there yet"):
-        bench.choose_model(args, tmp_path)
-    (tmp_path / "config").mkdir()
-    architecture = tmp_path / "config" / "train_cpu.yaml"
-    architecture.write_text(yaml.safe_dump({"model": {"backbone": "light", "input_size": 96, "output_stride": 32}}))
-    monkeypatch.setattr(bench, "_shipped_architecture_file", lambda: architecture)
     choice = bench.choose_model(args, tmp_path)
-    assert "random weights" in choice.weights and "shipped model not found" in choice.weights
-    assert choice.checkpoint.is_file()
+    assert choice.checkpoint == default_model_path() and choice.checkpoint.is_file()
+    assert choice.weights == f"shipped model {default_model_path().name}"
 
 
 @pytest.mark.parametrize(("argv", "message"), [
