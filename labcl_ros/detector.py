@@ -21,10 +21,17 @@ import torch
 from labcl_ros.backends import Backend, make_backend
 from labcl_ros.config import DetectorConfig
 from labcl_ros.decoding import decode_junctions
-from labcl_ros.geometry import direction_to_pixels, pixel_yaw_to_vehicle, pixels_to_vehicle, to_pixels
+from labcl_ros.geometry import (
+    SlotGeometry,
+    direction_to_pixels,
+    pixel_yaw_to_vehicle,
+    pixels_to_vehicle,
+    slot_geometry,
+    to_pixels,
+)
 from labcl_ros.model.checkpoint import load_checkpoint
 from labcl_ros.model.network import InferenceNet
-from labcl_ros.slots import infer_slots
+from labcl_ros.slots import infer_slots, slot_depths
 from labcl_ros.structures import Junctions, Slots
 
 LOG = logging.getLogger(__name__)
@@ -103,6 +110,12 @@ def vehicle_polygons(detection: Detection, config: DetectorConfig) -> np.ndarray
     corners = detection.slot_polygons_pixels()
     x, y = pixels_to_vehicle(corners[..., 0], corners[..., 1], config.geometry, detection.image_size)
     return np.stack([x, y], axis=-1)
+
+
+def vehicle_slots(detection: Detection, config: DetectorConfig) -> SlotGeometry:
+    """Centre, yaw, width, depth and entrance ends (metres, vehicle frame) of each slot; the depth
+    is the configured one of its kind."""
+    return slot_geometry(vehicle_polygons(detection, config), slot_depths(detection.slots.kind, config.slots))
 
 
 class Detector:

@@ -2,10 +2,13 @@
 
 Normalised coordinates (x, y in [0, 1], see `structures`) become continuous pixel coordinates
 u = x * width, v = y * height. Directions are kept in normalised space by the core, so they are
-rescaled per axis when an image is not square.
+rescaled per axis when an image is not square. Slots in metres (`slot_geometry`) are what a
+planner needs: centre, heading into the slot, width, depth and entrance ends.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -40,3 +43,55 @@ def pixels_to_vehicle(u: np.ndarray, v: np.ndarray, config: GeometryConfig,
 def pixel_yaw_to_vehicle(angle: np.ndarray) -> np.ndarray:
     """A pixel-space angle (atan2(dv, du)) as a REP 103 yaw: (du, dv) maps to (x, y) = (-dv, -du)."""
     return np.arctan2(-np.cos(angle), -np.sin(angle))
+
+
+@dataclass(frozen=True)
+class SlotGeometry:
+    """Slots in metres of the vehicle frame (REP 103), one row per slot in the order of `Slots`.
+
+    A slot is the parallelogram with the entrance from `a` to `b` and sides of length `depth`
+    along `yaw`, the direction a car drives in (into the slot, along the separators); `centre`
+    is its centre and `width` the distance between its separators (the entrance length when the
+    separators are square to the entrance, less for a slanted slot).
+    """
+
+    a: np.ndarray  # (M, 2) entrance end at junction a
+    b: np.ndarray  # (M, 2) entrance end at junction b
+    centre: np.ndarray  # (M, 2)
+    yaw: np.ndarray  # (M,) rad
+    width: np.ndarray  # (M,)
+    depth: np.ndarray  # (M,)
+
+    def __len__(self) -> int:
+        return len(self.yaw)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.divide(v, norm, out=np.zeros_like(v), where=norm > 0)
+
+
+def slot_geometry(corners: np.ndarray, depth: np.ndarray) -> SlotGeometry:
+    """Slot geometry from (M, 4, 2) vehicle-frame corners (a, b, b's far end, a's far end, as the
+    slot rules make them) and the slot depths (M,).
+
+    The direction into the slot is the mean of the two separators (a to its far end, b to its
+    far end); with zero depth there are none, and it is the entrance normal on the slot's side,
+    which in a right-handed frame seen from above is to the left of a to b."""
+    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 4, 2)
+    depth = np.asarray(depth, dtype=np.float64).reshape(-1)
+    a, b, far_b, far_a = corners[:, 0], corners[:, 1], corners[:, 2], corners[:, 3]
+    entrance = b - a
+    into = _unit(_unit(far_a - a) + _unit(far_b - b))
+    normal = _unit(np.stack([-entrance[:, 1], entrance[:, 0]], axis=1))
+    into = np.where(np.linalg.norm(into, axis=1, keepdims=True) > 0, into, normal)
+    width = np.abs(entrance[:, 0] * into[:, 1] - entrance[:, 1] * into[:, 0])
+    centre = (a + b) / 2.0 + depth[:, None] / 2.0 * into
+    return SlotGeometry(a, b, centre, np.arctan2(into[:, 1], into[:, 0]), width, depth)
+
+
+def yaw_quaternions(yaw: np.ndarray) -> np.ndarray:
+    """(M, 4) quaternions (x, y, z, w) of rotations by `yaw` about z."""
+    half = np.asarray(yaw, dtype=np.float64).reshape(-1) / 2.0
+    zeros = np.zeros_like(half)
+    return np.stack([zeros, zeros, np.sin(half), np.cos(half)], axis=1)

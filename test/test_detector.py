@@ -1,4 +1,5 @@
-"""The shared Detector on a tiny random checkpoint: any image size, mono, batches, bad input, devices."""
+"""The shared Detector on a tiny random checkpoint: any image size, mono, batches, bad input, devices;
+results in the vehicle frame."""
 
 from __future__ import annotations
 
@@ -17,8 +18,11 @@ from labcl_ros.detector import (
     default_model_path,
     resolve_device,
     vehicle_junctions,
+    vehicle_polygons,
+    vehicle_slots,
 )
 from labcl_ros.model.checkpoint import CheckpointError
+from labcl_ros.slots import slot_depths
 
 torch.set_num_threads(1)
 
@@ -169,3 +173,26 @@ def test_above_threshold_equals_detecting_at_that_threshold(tiny_checkpoint) -> 
         np.testing.assert_allclose(derived.slots.polygon, direct.slots.polygon)
         counts.append((len(direct.junctions), len(direct.slots)))
     assert any(slots for _, slots in counts), f"no slots to compare: {counts}"
+
+
+@pytest.mark.parametrize(("height", "width"), [(600, 600), (480, 640)])
+def test_vehicle_slots_are_the_slot_polygons_in_metres(detector, height: int, width: int) -> None:
+    detection = detector.detect(image(height, width, seed=6))
+    slots = detection.slots
+    assert len(slots) > 0, "the test image must produce slots"
+    geometry = vehicle_slots(detection, detector.config)
+    corners = vehicle_polygons(detection, detector.config)
+    x, y, _ = vehicle_junctions(detection, detector.config)
+    assert len(geometry) == len(slots)
+    # The entrance ends are the slot's junctions, and the polygon's first two corners.
+    np.testing.assert_allclose(geometry.a, np.stack([x[slots.a], y[slots.a]], axis=1), atol=1e-12)
+    np.testing.assert_allclose(geometry.b, np.stack([x[slots.b], y[slots.b]], axis=1), atol=1e-12)
+    np.testing.assert_allclose(geometry.a, corners[:, 0], atol=1e-12)
+    np.testing.assert_allclose(geometry.depth, slot_depths(slots.kind, detector.config.slots))
+    # The heading points from the entrance into the slot, between the polygon's two separators.
+    heading = np.stack([np.cos(geometry.yaw), np.sin(geometry.yaw)], axis=1)
+    for start, end in ((0, 3), (1, 2)):
+        separator = corners[:, end] - corners[:, start]
+        assert np.all(np.sum(separator * heading, axis=1) > 0)
+    middle = (geometry.a + geometry.b) / 2
+    np.testing.assert_allclose(geometry.centre, middle + heading * geometry.depth[:, None] / 2, atol=1e-12)

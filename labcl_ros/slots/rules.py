@@ -102,9 +102,14 @@ def infer_slots(junctions: Junctions, config: SlotConfig, metres_per_unit: float
     score = np.minimum(junctions.score[a], junctions.score[b])
     polygon, slanted = slot_polygons(junctions, a, b, config)
     kind = np.where(slanted, SLOT_SLANTED, np.where(perpendicular[a, b], SLOT_PERPENDICULAR, SLOT_PARALLEL))
-    depth = np.choose(kind, [config.depth_perpendicular_m, config.depth_parallel_m, config.depth_slanted_m])
-    polygon = _extrude(polygon, depth / metres_per_unit)
+    polygon = _extrude(polygon, slot_depths(kind, config) / metres_per_unit)
     return Slots(a, b, score, kind, polygon)
+
+
+def slot_depths(kind: np.ndarray, config: SlotConfig) -> np.ndarray:
+    """Depth (m) of each slot by kind: `depth_perpendicular_m`, `depth_parallel_m`, `depth_slanted_m`."""
+    depths = np.array([config.depth_perpendicular_m, config.depth_parallel_m, config.depth_slanted_m])
+    return depths[np.asarray(kind, dtype=np.int64)]
 
 
 def slot_polygons(junctions: Junctions, a: np.ndarray, b: np.ndarray,

@@ -25,6 +25,7 @@ from labcl_ros.slots.rules import (
     infer_slots,
     pair_order,
     point_shapes,
+    slot_depths,
     third_point_between,
 )
 from labcl_ros.structures import SHAPE_L, SHAPE_T, SLOT_PARALLEL, SLOT_PERPENDICULAR, SLOT_SLANTED, Junctions
@@ -250,3 +251,10 @@ def test_thresholds_are_parameters() -> None:
                        junctions.score)
     assert found(tilted) == set()  # 30 degrees exceeds the separator tolerance (about 24 degrees)
     assert found(tilted, SlotConfig(separator_angle=math.radians(35))) == expected
+
+
+def test_slot_depths_follow_the_kind() -> None:
+    config = SlotConfig(depth_perpendicular_m=4.5, depth_parallel_m=2.0, depth_slanted_m=5.5)
+    kinds = np.array([SLOT_PARALLEL, SLOT_SLANTED, SLOT_PERPENDICULAR, SLOT_PARALLEL])
+    np.testing.assert_array_equal(slot_depths(kinds, config), [2.0, 5.5, 4.5, 2.0])
+    assert slot_depths(np.zeros(0, np.int64), config).shape == (0,)
