@@ -3,6 +3,8 @@ SHELL := /bin/bash
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 STAMP := $(VENV)/.requirements-installed
+# The package itself, editable (the tree's code is what runs): labcl_eval, labcl_train, ... in .venv/bin.
+INSTALLED := $(VENV)/.labcl_ros-installed
 PY := $(VENV)/bin/python
 PYTEST_ARGS ?=
 
@@ -13,7 +15,7 @@ export MKL_NUM_THREADS ?= $(OMP_NUM_THREADS)
 
 .PHONY: .venv venv test lint demo clean
 
-.venv venv: $(STAMP)
+.venv venv: $(INSTALLED)
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -24,17 +26,23 @@ $(STAMP): requirements.txt | $(PY)
 	$(PY) -m pip install -r requirements.txt
 	touch $@
 
+# Offline: no index, no build isolation (the pinned setuptools of requirements.txt builds it), no
+# dependencies (requirements.txt has them). The egg-info is built outside the tree.
+$(INSTALLED): setup.py setup.cfg $(STAMP)
+	$(PY) -m pip install --quiet --no-index --no-deps --no-build-isolation --editable .
+	touch $@
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 # pytest exit 5 (no tests collected) is a failure here: an empty suite proves nothing.
-test: lint
+test: lint $(INSTALLED)
 	$(VENV)/bin/pytest $(PYTEST_ARGS) || { status=$$?; \
 	  if [ $$status -eq 5 ]; then echo "make test: pytest collected no tests (exit 5), failing" >&2; fi; \
 	  exit $$status; }
 
 # The node demo: synthetic bag -> the real labcl_node with the shipped model -> recorded outputs.
-demo: $(STAMP)
+demo: $(INSTALLED)
 	$(PY) -m labcl_ros.tools.demo
 
 clean:
