@@ -2,6 +2,9 @@
 
 Junction positions are normalised image coordinates in [0, 1] (x right, y down), as DMPR-PS
 uses them; directions are radians in the same frame, atan2(dy, dx).
+
+Labels that say only where a junction is (PSDet) mark what they do not say: shape SHAPE_UNKNOWN
+and direction NaN. Training masks those targets out; they are never guessed and stored as truth.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import numpy as np
 
 SHAPE_T = 0
 SHAPE_L = 1
+SHAPE_UNKNOWN = -1  # a position-only label
 SHAPE_NAMES = ("T", "L")
 
 
@@ -21,8 +25,8 @@ class Junctions:
 
     x: np.ndarray
     y: np.ndarray
-    direction: np.ndarray
-    shape: np.ndarray  # int: SHAPE_T or SHAPE_L
+    direction: np.ndarray  # NaN in position-only labels
+    shape: np.ndarray  # int: SHAPE_T, SHAPE_L, or SHAPE_UNKNOWN in position-only labels
     score: np.ndarray
 
     def __post_init__(self) -> None:

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from labcl_ros.data.labels import GroundTruth, LabelError, read_label
-from labcl_ros.structures import Junctions
+from labcl_ros.structures import SHAPE_UNKNOWN, Junctions
 
 LOG = logging.getLogger(__name__)
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
@@ -108,16 +108,22 @@ def load_samples(samples: list[Sample]) -> tuple[list[tuple[Sample, np.ndarray, 
 
 @dataclass
 class GridTargets:
-    """Per-cell training targets on a G x G grid (DMPR-PS: one junction per cell)."""
+    """Per-cell training targets on a G x G grid (DMPR-PS: one junction per cell).
+
+    `shape_known` and `direction_known` are 1 where the label says the shape or the direction;
+    position-only labels (PSDet) leave them 0, and the losses that need them skip those cells."""
 
     junction: np.ndarray  # (G, G) float32, 1 where a junction falls in the cell
-    shape: np.ndarray  # (G, G) int64, 0 = T, 1 = L (valid where junction == 1)
+    shape: np.ndarray  # (G, G) int64, 0 = T, 1 = L (valid where junction == 1 and shape_known)
     offset: np.ndarray  # (2, G, G) float32, x and y inside the cell in [0, 1)
-    direction: np.ndarray  # (2, G, G) float32, cos and sin
+    direction: np.ndarray  # (2, G, G) float32, cos and sin (valid where direction_known)
+    shape_known: np.ndarray  # (G, G) float32
+    direction_known: np.ndarray  # (G, G) float32
 
 
 def make_grid_targets(junctions: Junctions, grid_size: int) -> GridTargets:
-    """Junctions outside [0, 1) are dropped; of two junctions in one cell the first is kept."""
+    """Junctions outside [0, 1) are dropped; of two junctions in one cell the first is kept.
+    Unknown shapes (SHAPE_UNKNOWN) and directions (NaN) get target 0 and a 0 in their mask."""
     g = grid_size
     inside = (junctions.x >= 0) & (junctions.x < 1) & (junctions.y >= 0) & (junctions.y < 1)
     kept = junctions.select(np.nonzero(inside)[0])
@@ -126,16 +132,24 @@ def make_grid_targets(junctions: Junctions, grid_size: int) -> GridTargets:
     # Reverse order so that, with repeated cells, numpy's last write is the first junction.
     order = np.arange(len(kept))[::-1]
     row, col = row[order], col[order]
+    shape, direction = kept.shape[order], kept.direction[order]
+    shape_known = shape != SHAPE_UNKNOWN
+    direction_known = np.isfinite(direction)
     targets = GridTargets(
         junction=np.zeros((g, g), np.float32),
         shape=np.zeros((g, g), np.int64),
         offset=np.zeros((2, g, g), np.float32),
         direction=np.zeros((2, g, g), np.float32),
+        shape_known=np.zeros((g, g), np.float32),
+        direction_known=np.zeros((g, g), np.float32),
     )
     targets.junction[row, col] = 1.0
-    targets.shape[row, col] = kept.shape[order]
+    targets.shape[row, col] = np.where(shape_known, shape, 0)
+    targets.shape_known[row, col] = shape_known
     targets.offset[0, row, col] = kept.x[order] * g - col
     targets.offset[1, row, col] = kept.y[order] * g - row
-    targets.direction[0, row, col] = np.cos(kept.direction[order])
-    targets.direction[1, row, col] = np.sin(kept.direction[order])
+    safe = np.where(direction_known, direction, 0.0)
+    targets.direction[0, row, col] = np.where(direction_known, np.cos(safe), 0.0)
+    targets.direction[1, row, col] = np.where(direction_known, np.sin(safe), 0.0)
+    targets.direction_known[row, col] = direction_known
     return targets

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from labcl_ros.config import ConfigError, from_dict, load_yaml
 from labcl_ros.model.network import ModelConfig
+from labcl_ros.training.losses import DENOMINATORS
 
 
 @dataclass
@@ -66,8 +67,13 @@ class LossConfig:
     # None contrasts every cell (the paper); a number samples that many background anchors per
     # minibatch (all junction cells are kept) when the similarity matrix does not fit.
     background_anchors: int | None = None
+    # The contrastive denominator (see labcl_ros.training.losses): "bcl", BCL's reference code,
+    # which leaves the anchor out of its own class's term, or "printed", eq. 1 and 2 as printed.
+    denominator: str = "bcl"
 
     def validate(self) -> None:
+        if self.denominator not in DENOMINATORS:
+            raise ConfigError(f"loss.denominator must be one of {', '.join(DENOMINATORS)}, got {self.denominator!r}")
         if not self.temperature > 0:
             raise ConfigError(f"loss.temperature must be positive, got {self.temperature}")
         if not 0.0 <= self.hard_negative_fraction <= 1.0:

@@ -95,19 +95,26 @@ def load_splits(root: str | Path, config: TrainConfig, with_validation: bool = T
 
 def class_frequencies(samples: list[LoadedSample], grid_size: int) -> dict[str, list[float]]:
     """q_k counted once over the training set on the G x G grid: background vs junction over all
-    cells, T vs L over the junction cells (a class never seen is given one cell so log q stays finite)."""
-    junction_cells = l_cells = 0
+    cells, T vs L over the junction cells whose label gives the shape (a class never seen is
+    given one cell so log q stays finite)."""
+    junction_cells = shaped_cells = l_cells = 0
     for item in samples:
         targets = make_grid_targets(item.truth.junctions, grid_size)
         mask = targets.junction > 0
         junction_cells += int(mask.sum())
-        l_cells += int((targets.shape[mask] == SHAPE_L).sum())
+        with_shape = mask & (targets.shape_known > 0)
+        shaped_cells += int(with_shape.sum())
+        l_cells += int((targets.shape[with_shape] == SHAPE_L).sum())
     cells = len(samples) * grid_size * grid_size
     junction_cells = min(max(junction_cells, 1), cells - 1)
-    l_cells = min(max(l_cells, 1), max(junction_cells - 1, 1))
+    shaped_cells = max(shaped_cells, 2)
+    l_cells = min(max(l_cells, 1), shaped_cells - 1)
     q_id = junction_cells / cells
-    q_l = l_cells / max(junction_cells, 2)
+    q_l = l_cells / shaped_cells
     return {"id": [1.0 - q_id, q_id], "shape": [1.0 - q_l, q_l]}
+
+
+TARGET_NAMES = ("junction", "shape", "offset", "direction", "shape_known", "direction_known")
 
 
 class ViewDataset(Dataset):
@@ -134,22 +141,15 @@ class ViewDataset(Dataset):
         item = self.samples[index]
         image = self.image(item)
         size, grid = self.config.model.input_size, self.config.model.grid_size
-        images, junction, shape, offset, direction = [], [], [], [], []
+        images, targets = [], []
         for _ in range(self.views):
             view, junctions = random_view(image, item.truth.junctions, size, rng, self.config.augment)
-            targets = make_grid_targets(junctions, grid)
             images.append(view)
-            junction.append(targets.junction)
-            shape.append(targets.shape)
-            offset.append(targets.offset)
-            direction.append(targets.direction)
-        return {
-            "images": torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2),  # (V, 3, S, S) uint8 RGB
-            "junction": torch.from_numpy(np.stack(junction)),
-            "shape": torch.from_numpy(np.stack(shape)),
-            "offset": torch.from_numpy(np.stack(offset)),
-            "direction": torch.from_numpy(np.stack(direction)),
-        }
+            targets.append(make_grid_targets(junctions, grid))
+        batch = {"images": torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2)}  # (V, 3, S, S) uint8 RGB
+        for name in TARGET_NAMES:
+            batch[name] = torch.from_numpy(np.stack([getattr(t, name) for t in targets]))
+        return batch
 
 
 class EpochSampler(Sampler):

@@ -2,25 +2,32 @@
 
 Notation: z_i the normalised projection of anchor cell i, y_i its class, A_k the anchors of class
 k in the minibatch, M_k the memory bank of class k (empty in the shape space), c_k the prototype
-of class k and tau the temperature. The contrast set of anchor i is every anchor except i, every
-bank entry and both prototypes; its positives P(i) are the members of class y_i among them, so
-|P(i)| = |A_y| + |M_y|. With n_k = |A_k| + |M_k| + 1 (each class's size, prototype included):
+of class k and tau the temperature. The contrast set of anchor i is every anchor, every bank
+entry and both prototypes; its positives P(i) are the members of class y_i among them except i,
+so |P(i)| = |A_y| + |M_y|. With n_k = |A_k| + |M_k| + 1 (each class's size, prototype included):
 
     L_CL  = mean_i  -1/|P(i)| sum_{p in P(i)} log( exp(z_i.z_p/tau) / D_i )                 (1, 2)
-    D_i   = sum_k 1/n_k sum_{j in A_k u M_k u {c_k}, j != i} exp(z_i.z_j/tau)
     L_A   = mean_i  1/(|A_y| + |M_y|) sum_{p in P(i)} (z_i.z_p - 1)^2                          (3)
     L_LC  = mean_i  -log softmax(logits_i + log q)_{y_i}                                      (4)
     L_Reg = 1/|J| sum_{i in J} (x_i - x^_i)^2 + (y_i - y^_i)^2 + (cos_i - cos^_i)^2 + (sin_i - sin^_i)^2   (5)
 
+The denominator D_i comes in two forms (`denominator`):
+- "printed", eq. 1 and 2 as the paper prints them: the anchor stays in its own class's term,
+      D_i = sum_k 1/n_k sum_{j in A_k u M_k u {c_k}} exp(z_i.z_j/tau);
+- "bcl", BCL's reference code: the anchor leaves its own class's sum and count,
+      D_i = sum_k 1/(n_k - [k = y_i]) sum_{j in A_k u M_k u {c_k}, j != i} exp(z_i.z_j/tau).
+The printed self term is the constant exp(1/tau) / n_y: it teaches nothing and, at tau = 0.1,
+outweighs the rest of a small class's term, shrinking that class's gradient.
+
 A class missing from the minibatch still has its prototype (and bank), so every |P(i)| >= 1.
-Anchor i is left out of its own class's sum while n_y counts it, so L_CL can dip below zero
-once a class has gathered at its prototype.
 """
 
 from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+
+DENOMINATORS = ("printed", "bcl")
 
 
 def _zero(*tensors: torch.Tensor) -> torch.Tensor:
@@ -30,7 +37,7 @@ def _zero(*tensors: torch.Tensor) -> torch.Tensor:
 
 def balanced_contrastive(anchors: torch.Tensor, labels: torch.Tensor, prototypes: torch.Tensor,
                          bank: torch.Tensor | None = None, bank_labels: torch.Tensor | None = None,
-                         temperature: float = 0.1, attraction: bool = False
+                         temperature: float = 0.1, attraction: bool = False, denominator: str = "bcl"
                          ) -> tuple[torch.Tensor, torch.Tensor]:
     """Balanced supervised contrastive loss (eq. 1, or eq. 2 with a bank) and the further
     attraction (eq. 3, zero unless `attraction`). anchors (N, D), labels (N,) in [0, K),
@@ -38,6 +45,8 @@ def balanced_contrastive(anchors: torch.Tensor, labels: torch.Tensor, prototypes
 
     Only the denominator needs the N x (N + M + K) similarities; the sums over positives are
     taken through per-class sums and second moments of the contrast set, minus the anchor itself."""
+    if denominator not in DENOMINATORS:
+        raise ValueError(f"denominator must be one of {DENOMINATORS}, got '{denominator}'")
     num_classes = prototypes.shape[0]
     if len(anchors) == 0:
         return _zero(anchors, prototypes), _zero(anchors, prototypes)
@@ -48,14 +57,18 @@ def balanced_contrastive(anchors: torch.Tensor, labels: torch.Tensor, prototypes
     contrast = torch.cat([z, bank.float().detach(), prototypes.float()])
     contrast_labels = torch.cat([labels, bank_labels.to(labels), torch.arange(num_classes, device=z.device)])
     n = len(z)
-    class_size = torch.bincount(contrast_labels, minlength=num_classes).float()  # |A_k| + |M_k| + 1
-    # One matmul gives z_i.z_j / tau - log n_{y_j}: the anchors carry a constant 1, the contrast
-    # set its class's -log n_k.
-    weighted = torch.cat([z / temperature, z.new_ones((n, 1))], dim=1) @ torch.cat(
-        [contrast, -class_size.log()[contrast_labels][:, None]], dim=1).T
-    self_index = torch.arange(n, device=z.device)
-    weighted = weighted.index_put((self_index, self_index), z.new_tensor(float("-inf")))
-    log_denominator = torch.logsumexp(weighted, dim=1)
+    class_size = torch.bincount(contrast_labels, minlength=num_classes).float()  # n_k = |A_k| + |M_k| + 1
+    similarity = (z / temperature) @ contrast.T  # (N, N + M + K)
+    own_class = contrast_labels[None, :] == labels[:, None]
+    if denominator == "bcl":
+        self_index = torch.arange(n, device=z.device)
+        similarity = similarity.index_put((self_index, self_index), z.new_tensor(float("-inf")))
+        # Own class: 1 / (n_y - 1); n_y >= 2 because the anchor and the prototype are both in it.
+        log_weight = torch.where(own_class, (class_size[labels] - 1.0).log()[:, None],
+                                 class_size.log()[contrast_labels][None, :])
+    else:
+        log_weight = class_size.log()[contrast_labels][None, :]
+    log_denominator = torch.logsumexp(similarity - log_weight, dim=1)
 
     one_hot = F.one_hot(contrast_labels, num_classes).float()  # (N + M + K, K)
     class_sums = one_hot.T @ contrast  # (K, D)

@@ -1,7 +1,7 @@
 """The full LaB-CL objective of one minibatch: which cells feed which loss, the banks, the weights.
 
 View 1 (the first B images of the batch) feeds the detection losses L_LC_sh, L_LC_id and L_Reg;
-views 2 and 3 feed the contrastive branch: L_CL_sh over their junction cells, L_CL_id and L_A_id
+views 2 and 3 feed the contrastive branch: L_CL_sh over their junction cells with a known shape, L_CL_id and L_A_id
 over all their cells (or all junction cells and sampled background cells), with the banks M_J and
 M_B. Under DDP the contrastive features of all ranks are gathered first.
 """
@@ -63,15 +63,21 @@ class Objective:
 
     def detection(self, out: dict[str, torch.Tensor], targets: dict[str, torch.Tensor], b: int
                   ) -> dict[str, torch.Tensor]:
+        """Every cell teaches junction vs background and every junction cell its offset; shape and
+        direction only where the label gives them (position-only labels mask them out)."""
         is_junction = targets["junction"][:b].reshape(-1) > 0
+        shape_known = is_junction & (targets["shape_known"][:b].reshape(-1) > 0)
+        direction_known = is_junction & (targets["direction_known"][:b].reshape(-1) > 0)
         id_logits = _cells(out["id_logits"][:b])
-        sh_logits = _cells(out["sh_logits"][:b])[is_junction]
-        predicted = _cells(torch.cat([out["offset"][:b], out["direction"][:b]], dim=1))[is_junction]
-        wanted = _cells(torch.cat([targets["offset"][:b], targets["direction"][:b]], dim=1))[is_junction]
+        sh_logits = _cells(out["sh_logits"][:b])[shape_known]
+        offset, direction = _cells(out["offset"][:b]), _cells(out["direction"][:b])
         return {
-            "lc_sh": logit_compensated_ce(sh_logits, targets["shape"][:b].reshape(-1)[is_junction], self.log_q_sh),
+            "lc_sh": logit_compensated_ce(sh_logits, targets["shape"][:b].reshape(-1)[shape_known], self.log_q_sh),
             "lc_id": logit_compensated_ce(id_logits, is_junction.long(), self.log_q_id),
-            "reg": regression_loss(predicted, wanted),
+            # Eq. 5 as two means, over the junction cells and over those with a direction: the same
+            # as eq. 5 where every label has a direction.
+            "reg": (regression_loss(offset[is_junction], _cells(targets["offset"][:b])[is_junction])
+                    + regression_loss(direction[direction_known], _cells(targets["direction"][:b])[direction_known])),
         }
 
     def contrastive(self, out: dict[str, torch.Tensor], targets: dict[str, torch.Tensor], b: int,
@@ -81,6 +87,7 @@ class Objective:
         z_sh = gather_with_grad(_cells(out["z_sh"][b:]), context)
         labels = gather_with_grad(targets["junction"][b:].reshape(-1).long(), context)
         shapes = gather_with_grad(targets["shape"][b:].reshape(-1), context)
+        shape_known = gather_with_grad(targets["shape_known"][b:].reshape(-1), context) > 0
         probability = torch.softmax(_cells(out["id_logits"][b:]).detach().float(), dim=1)[:, JUNCTION]
         probability = gather_with_grad(probability, context)
         is_junction = labels == JUNCTION
@@ -99,9 +106,12 @@ class Objective:
             banked.append(self.bank_hard.entries())
             bank_labels.append(torch.full((len(banked[1]),), BACKGROUND, device=labels.device))
         cl_id, a_id = balanced_contrastive(z_id[anchors], labels[anchors], out["proto_id"], torch.cat(banked),
-                                           torch.cat(bank_labels), config.temperature, config.further_attraction)
-        cl_sh, _ = balanced_contrastive(z_sh[is_junction], shapes[is_junction], out["proto_sh"],
-                                        temperature=config.temperature)
+                                           torch.cat(bank_labels), config.temperature, config.further_attraction,
+                                           config.denominator)
+        # The shape space contrasts only the junction cells whose label gives the shape.
+        with_shape = is_junction & shape_known
+        cl_sh, _ = balanced_contrastive(z_sh[with_shape], shapes[with_shape], out["proto_sh"],
+                                        temperature=config.temperature, denominator=config.denominator)
 
         self.bank_junction.push(z_id[is_junction])
         if config.hard_negatives:

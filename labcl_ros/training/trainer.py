@@ -28,7 +28,7 @@ from labcl_ros.detector import resolve_device
 from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
 from labcl_ros.model.network import LaBCLNet
 from labcl_ros.training.config import TrainConfig
-from labcl_ros.training.data import EpochSampler, ViewDataset, class_frequencies, load_splits
+from labcl_ros.training.data import TARGET_NAMES, EpochSampler, ViewDataset, class_frequencies, load_splits
 from labcl_ros.training.distributed import (
     DistContext,
     any_rank,
@@ -272,7 +272,7 @@ class Trainer:
         def view_major(tensor: torch.Tensor) -> torch.Tensor:
             return tensor.transpose(0, 1).reshape(views * b, *tensor.shape[2:]).to(self.device, non_blocking=True)
 
-        targets = {key: view_major(batch[key]) for key in ("junction", "shape", "offset", "direction")}
+        targets = {key: view_major(batch[key]) for key in TARGET_NAMES}
         amp = self.config.amp and self.device.type == "cuda"
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=amp):
             out = self.network(view_major(images), contrastive=self.config.loss.contrastive)

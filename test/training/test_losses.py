@@ -17,8 +17,9 @@ def dot(a: list[float], b: list[float]) -> float:
     return sum(x * y for x, y in zip(a, b))
 
 
-def reference(anchors, labels, prototypes, bank, bank_labels, tau):
-    """Eq. 1/2 and eq. 3 written out: loops over anchors, classes and members."""
+def reference(anchors, labels, prototypes, bank, bank_labels, tau, form):
+    """Eq. 1/2 and eq. 3 written out: loops over anchors, classes and members. "printed" keeps
+    anchor i in its own class's term, sum and count; "bcl" leaves it out of both."""
     z = anchors.double().tolist()
     y = labels.tolist()
     c = prototypes.double().tolist()
@@ -32,7 +33,10 @@ def reference(anchors, labels, prototypes, bank, bank_labels, tau):
         denominator = 0.0
         for k in classes:
             size = len(a_members[k]) + len(m_members[k]) + 1
-            inner = sum(math.exp(dot(z[i], z[j]) / tau) for j in a_members[k] if j != i)
+            leave_out = form == "bcl" and k == y[i]
+            if leave_out:
+                size -= 1
+            inner = sum(math.exp(dot(z[i], z[j]) / tau) for j in a_members[k] if not (leave_out and j == i))
             inner += sum(math.exp(dot(z[i], m[j]) / tau) for j in m_members[k])
             inner += math.exp(dot(z[i], c[k]) / tau)
             denominator += inner / size
@@ -56,8 +60,9 @@ CASES = {
 }
 
 
+@pytest.mark.parametrize("denominator", ["printed", "bcl"])
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_balanced_contrastive_and_attraction_match_the_equations(name: str) -> None:
+def test_balanced_contrastive_and_attraction_match_the_equations(name: str, denominator: str) -> None:
     generator = torch.Generator().manual_seed(len(name))
     anchor_labels, bank_labels = CASES[name]
     anchors = unit(len(anchor_labels), 5, generator=generator)
@@ -70,10 +75,23 @@ def test_balanced_contrastive_and_attraction_match_the_equations(name: str) -> N
         bank = unit(len(bank_labels), 5, generator=generator)
         bank_y = torch.tensor(bank_labels, dtype=torch.long)
         ref_bank, ref_bank_y = bank, bank_y
-    cl, pull = balanced_contrastive(anchors, labels, prototypes, bank, bank_y, TAU, attraction=True)
-    expected_cl, expected_pull = reference(anchors, labels, prototypes, ref_bank, ref_bank_y, TAU)
+    cl, pull = balanced_contrastive(anchors, labels, prototypes, bank, bank_y, TAU, attraction=True,
+                                    denominator=denominator)
+    expected_cl, expected_pull = reference(anchors, labels, prototypes, ref_bank, ref_bank_y, TAU, denominator)
     assert cl.item() == pytest.approx(expected_cl, abs=1e-5)
     assert pull.item() == pytest.approx(expected_pull, abs=1e-5)
+
+
+def test_the_two_denominators_differ_by_the_anchor_term() -> None:
+    """Same inputs, different forms: the printed one adds exp(1/tau) / n_y to every denominator."""
+    generator = torch.Generator().manual_seed(5)
+    anchors, prototypes = unit(6, 4, generator=generator), unit(2, 4, generator=generator)
+    labels = torch.tensor([0, 1, 0, 0, 1, 0])
+    printed, _ = balanced_contrastive(anchors, labels, prototypes, denominator="printed")
+    bcl, _ = balanced_contrastive(anchors, labels, prototypes, denominator="bcl")
+    assert printed.item() > bcl.item()
+    with pytest.raises(ValueError, match="denominator"):
+        balanced_contrastive(anchors, labels, prototypes, denominator="neither")
 
 
 def test_contrastive_gradient_reaches_anchors_and_prototypes_not_the_bank() -> None:
