@@ -8,13 +8,14 @@ from __future__ import annotations
 import array
 
 import numpy as np
-from geometry_msgs.msg import Point
+from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion
 from sensor_msgs.msg import CompressedImage, Image, PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from labcl_ros.config import DetectorConfig
-from labcl_ros.detector import Detection, vehicle_junctions, vehicle_polygons
+from labcl_ros.detector import Detection, vehicle_junctions, vehicle_polygons, vehicle_slots
+from labcl_ros.geometry import yaw_quaternions
 from labcl_ros.imaging import encode_compressed, encode_raw
 from labcl_ros.visualization import JUNCTION_COLOURS_BGR, SLOT_COLOURS_BGR, draw_detection
 
@@ -25,11 +26,28 @@ JUNCTION_DTYPE = np.dtype({
     "offsets": [0, 4, 8, 12, 16, 20, 24, 28],
     "itemsize": 32,
 })
-JUNCTION_FIELDS = [
-    PointField(name=name, offset=JUNCTION_DTYPE.fields[name][1], count=1,
-               datatype=PointField.UINT8 if name == "shape" else PointField.FLOAT32)
-    for name in JUNCTION_DTYPE.names
-]
+# One slot per point, in the order of the slot_poses PoseArray: centre, yaw, width, depth and
+# entrance ends in metres, kind (SLOT_* of labcl_ros.structures), score, and the indices of its
+# two junctions in the same frame's junction cloud. Little-endian, 56 bytes.
+SLOT_DTYPE = np.dtype({
+    "names": ["x", "y", "z", "yaw", "width", "depth", "ax", "ay", "bx", "by", "kind", "score",
+              "junction_a", "junction_b"],
+    "formats": ["<f4"] * 10 + ["u1", "<f4", "<u4", "<u4"],
+    "offsets": [0, 4, 8, 12, 16, 20, 24, 28, 32, 36, 40, 44, 48, 52],
+    "itemsize": 56,
+})
+_POINT_FIELD_TYPES = {np.dtype("u1"): PointField.UINT8, np.dtype("<u4"): PointField.UINT32,
+                      np.dtype("<f4"): PointField.FLOAT32}
+
+
+def point_fields(dtype: np.dtype) -> list[PointField]:
+    """The PointField list describing points laid out as the structured `dtype`."""
+    return [PointField(name=name, offset=dtype.fields[name][1], datatype=_POINT_FIELD_TYPES[dtype.fields[name][0]],
+                       count=1) for name in dtype.names]
+
+
+JUNCTION_FIELDS = point_fields(JUNCTION_DTYPE)
+SLOT_FIELDS = point_fields(SLOT_DTYPE)
 SLOT_LINE_WIDTH_M = 0.05
 JUNCTION_ARROW_LENGTH_M = 0.5
 
@@ -41,6 +59,15 @@ def byte_array(buffer: bytes | bytearray | memoryview | np.ndarray) -> array.arr
     return data
 
 
+def _cloud(points: np.ndarray, fields: list[PointField], header: Header) -> PointCloud2:
+    """An unorganised (height 1), dense, little-endian cloud of the structured array `points`."""
+    return PointCloud2(
+        header=header, height=1, width=len(points), fields=fields, is_bigendian=False,
+        point_step=points.dtype.itemsize, row_step=points.dtype.itemsize * len(points),
+        data=byte_array(points.tobytes()), is_dense=True,
+    )
+
+
 def junction_cloud(detection: Detection, config: DetectorConfig, header: Header) -> PointCloud2:
     """One point per junction: x, y, z (m), yaw (rad, REP 103), score, shape (0 T, 1 L), u, v (px)."""
     points = np.zeros(len(detection.junctions), dtype=JUNCTION_DTYPE)
@@ -48,16 +75,41 @@ def junction_cloud(detection: Detection, config: DetectorConfig, header: Header)
     points["score"] = detection.junctions.score
     points["shape"] = detection.junctions.shape
     points["u"], points["v"], _ = detection.junction_pixels()
-    return PointCloud2(
-        header=header, height=1, width=len(points), fields=JUNCTION_FIELDS, is_bigendian=False,
-        point_step=JUNCTION_DTYPE.itemsize, row_step=JUNCTION_DTYPE.itemsize * len(points),
-        data=byte_array(points.tobytes()), is_dense=True,
-    )
+    return _cloud(points, JUNCTION_FIELDS, header)
 
 
-def cloud_points(cloud: PointCloud2) -> np.ndarray:
-    """The structured array of a `junction_cloud` message (for subscribers, tests and replay checks)."""
-    return np.frombuffer(memoryview(cloud.data).cast("B"), dtype=JUNCTION_DTYPE, count=cloud.width * cloud.height)
+def cloud_points(cloud: PointCloud2, dtype: np.dtype = JUNCTION_DTYPE) -> np.ndarray:
+    """The structured array of a `junction_cloud` (or, with SLOT_DTYPE, a `parking_slot_cloud`)
+    message, for subscribers, tests and replay checks."""
+    return np.frombuffer(memoryview(cloud.data).cast("B"), dtype=dtype, count=cloud.width * cloud.height)
+
+
+def parking_slot_cloud(detection: Detection, config: DetectorConfig, header: Header) -> PointCloud2:
+    """One point per slot, as SLOT_DTYPE, in the order of `slot_pose_array`; empty without slots."""
+    slots = detection.slots
+    geometry = vehicle_slots(detection, config)
+    points = np.zeros(len(slots), dtype=SLOT_DTYPE)
+    points["x"], points["y"] = geometry.centre.T
+    points["yaw"], points["width"], points["depth"] = geometry.yaw, geometry.width, geometry.depth
+    points["ax"], points["ay"] = geometry.a.T
+    points["bx"], points["by"] = geometry.b.T
+    points["kind"], points["score"] = slots.kind, slots.score
+    points["junction_a"], points["junction_b"] = slots.a, slots.b
+    return _cloud(points, SLOT_FIELDS, header)
+
+
+def slot_points(cloud: PointCloud2) -> np.ndarray:
+    """The structured array (SLOT_DTYPE) of a `parking_slot_cloud` message."""
+    return cloud_points(cloud, SLOT_DTYPE)
+
+
+def slot_pose_array(detection: Detection, config: DetectorConfig, header: Header) -> PoseArray:
+    """One pose per slot at its centre on the ground, x axis into the slot, z up; empty without slots."""
+    geometry = vehicle_slots(detection, config)
+    poses = [Pose(position=Point(x=float(x), y=float(y), z=0.0),
+                  orientation=Quaternion(x=float(qx), y=float(qy), z=float(qz), w=float(qw)))
+             for (x, y), (qx, qy, qz, qw) in zip(geometry.centre, yaw_quaternions(geometry.yaw))]
+    return PoseArray(header=header, poses=poses)
 
 
 def _rgba(bgr: tuple[int, int, int], alpha: float = 1.0) -> ColorRGBA:

@@ -1,5 +1,6 @@
-"""`LabclNode`: images in, junctions (PointCloud2), slots (MarkerArray), a debug image and
-/diagnostics out. All detection is the `Detector`'s; this file is conversion, QoS and threading.
+"""`LabclNode`: images in, junctions (PointCloud2), slots for a planner (PointCloud2 and
+PoseArray) and for RViz (MarkerArray), a debug image and /diagnostics out. All detection is the
+`Detector`'s; this file is conversion, QoS and threading.
 
 The subscription callback only hands the newest message to a worker thread (an older one still
 waiting is dropped and counted), so a slow model never builds a queue and latency stays bounded.
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -26,7 +28,7 @@ from labcl_ros.config import ConfigError
 from labcl_ros.detector import Detector
 from labcl_ros.imaging import ImageDecodeError, decode_compressed, decode_raw
 from labcl_ros.ros.diagnostics import FrameStatistics, diagnostic_array
-from labcl_ros.ros.messages import debug_image, junction_cloud, slot_markers
+from labcl_ros.ros.messages import debug_image, junction_cloud, parking_slot_cloud, slot_markers, slot_pose_array
 from labcl_ros.ros.parameters import NODE_NAME, PARAMETERS, PARAMETERS_BY_NAME, NodeSettings, settings_from_values
 
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -102,6 +104,8 @@ class LabclNode(Node):
         self._subscribe(self._wanted_reliability() or qos_profile_sensor_data.reliability)
 
         self._junctions = self.create_publisher(PointCloud2, "junctions", OUTPUT_QOS)
+        self._parking_slots = self.create_publisher(PointCloud2, "parking_slots", OUTPUT_QOS)
+        self._slot_poses = self.create_publisher(PoseArray, "slot_poses", OUTPUT_QOS)
         self._slots = self.create_publisher(MarkerArray, "slots", OUTPUT_QOS)
         self._debug_image = self.create_publisher(Image, "debug_image", QoSProfile(depth=1))
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", QoSProfile(depth=10))
@@ -225,6 +229,8 @@ class LabclNode(Node):
         detect_s = time.perf_counter() - started
         header = Header(stamp=message.header.stamp, frame_id=settings.frame_id)
         self._junctions.publish(junction_cloud(detection, settings.detector, header))
+        self._parking_slots.publish(parking_slot_cloud(detection, settings.detector, header))
+        self._slot_poses.publish(slot_pose_array(detection, settings.detector, header))
         self._slots.publish(slot_markers(detection, settings.detector, header))
         if settings.publish_debug_image:
             self._debug_image.publish(debug_image(image, detection, header))

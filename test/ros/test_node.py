@@ -1,5 +1,6 @@
 """LabclNode over real DDS (the session's isolated ROS_DOMAIN_ID from test/conftest.py): frames
-from other processes and from this one, every encoding, bad input, parameters, drops, diagnostics.
+from other processes and from this one, every encoding, bad input, parameters, drops, diagnostics,
+slots for a planner.
 
 The node runs with the tiny random checkpoint and `decode.score_threshold: 0.0`, so every grid
 cell is a junction and the slot rules find slots: every output is checked against
@@ -22,6 +23,7 @@ import pytest
 import rclpy
 import torch
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseArray
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -31,12 +33,12 @@ from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 from visualization_msgs.msg import Marker, MarkerArray
 
 from labcl_ros.config import DecodeConfig, DetectorConfig
-from labcl_ros.detector import Detection, Detector, DeviceError
+from labcl_ros.detector import Detection, Detector, DeviceError, image_slots, vehicle_slots
 from labcl_ros.imaging import SUPPORTED_ENCODINGS, decode_compressed, decode_raw, encode_compressed
 from labcl_ros.model.checkpoint import CheckpointError
-from labcl_ros.ros.messages import cloud_points, junction_cloud, slot_markers
+from labcl_ros.ros.messages import cloud_points, junction_cloud, slot_markers, slot_points
 from labcl_ros.ros.node import LabclNode
-from labcl_ros.structures import SHAPE_L, SHAPE_T, SLOT_PERPENDICULAR, Junctions, Slots
+from labcl_ros.structures import SHAPE_L, SHAPE_T, SLOT_PARALLEL, SLOT_PERPENDICULAR, Junctions, Slots
 from labcl_ros.visualization import draw_detection
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -69,11 +71,15 @@ class Harness:
         self.listener = rclpy.create_node("labcl_test_listener", context=context)
         self.junctions: dict[tuple[int, int], PointCloud2] = {}
         self.slots: dict[tuple[int, int], MarkerArray] = {}
+        self.parking_slots: dict[tuple[int, int], PointCloud2] = {}
+        self.slot_poses: dict[tuple[int, int], PoseArray] = {}
         self.debug_images: dict[tuple[int, int], Image] = {}
         self.diagnostics: list[DiagnosticStatus] = []
         qos = QoSProfile(depth=20)
         self.listener.create_subscription(PointCloud2, "junctions", self._store(self.junctions), qos)
         self.listener.create_subscription(MarkerArray, "slots", self._store(self.slots), qos)
+        self.listener.create_subscription(PointCloud2, "parking_slots", self._store(self.parking_slots), qos)
+        self.listener.create_subscription(PoseArray, "slot_poses", self._store(self.slot_poses), qos)
         self.listener.create_subscription(Image, "debug_image", self._store(self.debug_images), qos)
         self.listener.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos)
         self.executor = SingleThreadedExecutor(context=context)
@@ -81,7 +87,8 @@ class Harness:
         self.executor.add_node(self.listener)
         self._thread = threading.Thread(target=self.executor.spin, daemon=True)
         self._thread.start()
-        wait_for(lambda: self.node._junctions.get_subscription_count() > 0, "the listener to match")
+        for publisher in (self.node._junctions, self.node._slots, self.node._parking_slots, self.node._slot_poses):
+            wait_for(lambda publisher=publisher: publisher.get_subscription_count() > 0, "the listener to match")
 
     @staticmethod
     def _store(into: dict) -> Callable:
@@ -103,8 +110,13 @@ class Harness:
         """Publish and wait for the node's junctions with the same stamp."""
         key = (message.header.stamp.sec, message.header.stamp.nanosec)
         publisher.publish(message)
-        wait_for(lambda: key in self.junctions and key in self.slots, f"the answer to frame {key}")
+        self.wait_answer(key)
         return self.junctions[key]
+
+    def wait_answer(self, key: tuple[int, int], debug: bool = False) -> None:
+        """Wait until every output of the frame stamped `key` has arrived."""
+        outputs = [self.junctions, self.parking_slots, self.slot_poses, self.slots] + ([self.debug_images] * debug)
+        wait_for(lambda: all(key in output for output in outputs), f"the answer to frame {key}")
 
     def wait_rejected(self, total: int) -> None:
         wait_for(lambda: self.node.statistics.snapshot().rejected_total >= total, f"{total} rejected frames")
@@ -146,9 +158,11 @@ def reference(tiny_checkpoint: Path) -> Detector:
     return Detector(tiny_checkpoint, TEST_CONFIG, device="cpu")
 
 
-def check_answer(cloud: PointCloud2, markers: MarkerArray, image_bgr: np.ndarray, reference: Detector,
-                 stamp: tuple[int, int], debug: Image | None = None) -> None:
+def check_answer(harness: Harness, stamp: tuple[int, int], image_bgr: np.ndarray, reference: Detector,
+                 debug: bool = False) -> None:
     """The node's messages for one frame against Detector.detect on the same image."""
+    harness.wait_answer(stamp, debug)
+    cloud, markers = harness.junctions[stamp], harness.slots[stamp]
     expected = reference.detect(image_bgr)
     assert len(expected.junctions) > 0 and len(expected.slots) > 0, "the test scene must produce detections"
     assert (cloud.header.stamp.sec, cloud.header.stamp.nanosec) == stamp and cloud.header.frame_id == "base_link"
@@ -171,11 +185,44 @@ def check_answer(cloud: PointCloud2, markers: MarkerArray, image_bgr: np.ndarray
         np.testing.assert_allclose([(p.x, p.y) for p in got_marker.points],
                                    [(p.x, p.y) for p in want_marker.points], atol=1e-5)
 
-    if debug is not None:
+    check_planner_slots(harness.parking_slots[stamp], harness.slot_poses[stamp], expected, TEST_CONFIG, cloud.header)
+
+    if debug:
+        debug = harness.debug_images[stamp]
         assert debug.encoding == "bgr8" and debug.header == cloud.header
         drawn = decode_raw(debug.encoding, debug.height, debug.width, debug.step, debug.data, False)
         # Equal up to a pixel rounded the other way by float noise in the last digit.
         assert np.mean(drawn != draw_detection(image_bgr, expected)) < 1e-3
+
+
+def check_planner_slots(cloud: PointCloud2, poses: PoseArray, expected: Detection, config: DetectorConfig,
+                        header) -> None:
+    """`parking_slots` and `slot_poses` of one frame against the slots the Detector found: the same
+    slots in the same order, with the input stamp and the configured frame."""
+    assert cloud.header == header and poses.header == header
+    points = slot_points(cloud)
+    geometry = vehicle_slots(expected, config)
+    slots = expected.slots
+    assert len(points) == len(poses.poses) == len(slots)
+    np.testing.assert_allclose(np.stack([points["x"], points["y"]], axis=1), geometry.centre, atol=1e-5)
+    np.testing.assert_allclose(np.stack([points["ax"], points["ay"]], axis=1), geometry.a, atol=1e-5)
+    np.testing.assert_allclose(np.stack([points["bx"], points["by"]], axis=1), geometry.b, atol=1e-5)
+    np.testing.assert_allclose(points["yaw"], geometry.yaw, atol=1e-5)
+    np.testing.assert_allclose(points["width"], geometry.width, atol=1e-5)
+    np.testing.assert_allclose(points["depth"], geometry.depth, atol=1e-5)
+    np.testing.assert_array_equal(points["z"], 0.0)
+    np.testing.assert_allclose(points["score"], slots.score, rtol=1e-6)
+    assert points["kind"].tolist() == slots.kind.tolist()
+    assert points["junction_a"].tolist() == slots.a.tolist() and points["junction_b"].tolist() == slots.b.tolist()
+    # Pose k is slot k: at its centre on the ground, turned by its yaw about z.
+    position = np.array([(p.position.x, p.position.y, p.position.z) for p in poses.poses]).reshape(-1, 3)
+    rotation = np.array([(p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w)
+                         for p in poses.poses]).reshape(-1, 4)
+    np.testing.assert_allclose(position, np.column_stack([geometry.centre, np.zeros(len(slots))]), atol=1e-9)
+    np.testing.assert_allclose(rotation[:, :2], 0.0)
+    np.testing.assert_allclose(np.arctan2(2 * rotation[:, 3] * rotation[:, 2], 1 - 2 * rotation[:, 2] ** 2),
+                               geometry.yaw, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(rotation, axis=1), 1.0)
 
 
 # Frames from another process ------------------------------------------------------------
@@ -200,9 +247,7 @@ def test_frames_from_another_process_are_all_answered(harness_factory, reference
     assert harness.node.reliability == wanted  # followed the publisher's reliability
     for index in range(count):
         stamp = (100 + index, 12345)
-        wait_for(lambda stamp=stamp: stamp in harness.debug_images, f"debug image {stamp}")
-        check_answer(harness.junctions[stamp], harness.slots[stamp], camera.frame_image(index, width, height),
-                     reference, stamp, harness.debug_images[stamp])
+        check_answer(harness, stamp, camera.frame_image(index, width, height), reference, debug=True)
     assert harness.node.statistics.snapshot().dropped == 0
 
 
@@ -218,10 +263,9 @@ def test_every_encoding_with_padded_rows(harness_factory, reference) -> None:
                 message = camera.frame_message(index, 160, 120, encoding, padding, None)
                 message.is_bigendian = big_endian
                 message.header.stamp.sec = 200 + index
-                cloud = harness.send(publisher, message)
+                harness.send(publisher, message)
                 image = decode_raw(encoding, 120, 160, message.step, message.data, big_endian)
-                stamp = (200 + index, 12345)
-                check_answer(cloud, harness.slots[stamp], image, reference, stamp)
+                check_answer(harness, (200 + index, 12345), image, reference)
                 index += 1
     assert harness.node.statistics.snapshot().rejected_total == 0
 
@@ -232,9 +276,9 @@ def test_compressed_input(harness_factory, reference, fmt) -> None:
     assert harness.node.input_topic == "/image/compressed"
     publisher = harness.publisher(CompressedImage, "image/compressed")
     message = camera.frame_message(0, 200, 160, "bgr8", 0, fmt)
-    cloud = harness.send(publisher, message)
+    harness.send(publisher, message)
     image = decode_compressed(message.data, fmt)
-    check_answer(cloud, harness.slots[(100, 12345)], image, reference, (100, 12345))
+    check_answer(harness, (100, 12345), image, reference)
 
 
 def _bad_raw_frames() -> list[tuple[str, Image]]:
@@ -471,6 +515,74 @@ def test_known_slot_values_in_metres_and_pixels_through_dds(harness_factory) -> 
     (slot,) = [m for m in harness.slots[(100, 12345)].markers if m.ns == "slots"]
     np.testing.assert_allclose([(p.x, p.y) for p in slot.points],
                                [(3.0, 1.8), (3.0, -1.8), (-0.6, -1.8), (-0.6, 1.8), (3.0, 1.8)], atol=1e-6)
+
+
+def test_planner_slots_of_a_known_scene_through_dds(harness_factory) -> None:
+    """Four junctions that the slot rules pair into a perpendicular slot ahead and a parallel slot
+    on the right: `parking_slots` and `slot_poses` carry their geometry, kind, score and junction
+    indices, in the configured frame with the input stamp."""
+    harness = harness_factory(qos_reliability="reliable", publish_debug_image=False, frame_id="odom",
+                              **{"geometry.metres_per_pixel": 0.02, "geometry.origin_u": 300.0,
+                                 "geometry.origin_v": 450.0, "slots.depth_perpendicular_m": 4.8})
+    junctions = Junctions(x=[0.35, 0.65, 0.8, 0.8], y=[0.4, 0.4, 0.25, 0.75],
+                          direction=[-np.pi / 2, -np.pi / 2, 0.0, 0.0],
+                          shape=[SHAPE_T, SHAPE_T, SHAPE_T, SHAPE_L], score=[0.9, 0.8, 0.7, 0.95])
+    found: list[Detection] = []
+
+    def detect(image: np.ndarray) -> Detection:  # the Detector's slot rules on known junctions
+        size = (image.shape[1], image.shape[0])
+        found.append(Detection(junctions, image_slots(junctions, size, harness.node.detector.config), size))
+        return found[-1]
+
+    harness.node.detector.detect = detect
+    publisher = harness.publisher(Image, "image")
+    message = camera.frame_message(0, 600, 600, "bgr8", 0, None)
+    message.header.stamp.sec, message.header.stamp.nanosec = 1_700_000_123, 456_789
+    junction_cloud_message = harness.send(publisher, message)
+    stamp = (1_700_000_123, 456_789)
+    cloud, poses = harness.parking_slots[stamp], harness.slot_poses[stamp]
+    assert (cloud.header.stamp.sec, cloud.header.stamp.nanosec) == stamp and cloud.header.frame_id == "odom"
+    (detection,) = found
+    assert detection.slots.pairs.tolist() == [[0, 1], [2, 3]]
+    check_planner_slots(cloud, poses, detection, harness.node.settings.detector, cloud.header)
+    points = slot_points(cloud)
+    # Pixels (210, 240) and (390, 240) are 4.2 m ahead of the origin pixel (300, 450), 1.8 m to
+    # each side; the parallel slot's entrance runs from 6 m ahead to level with the origin, 3.6 m to
+    # the right.
+    np.testing.assert_allclose(np.stack([points["ax"], points["ay"], points["bx"], points["by"]], axis=1),
+                               [[4.2, 1.8, 4.2, -1.8], [6.0, -3.6, 0.0, -3.6]], atol=1e-5)
+    np.testing.assert_allclose(np.stack([points["x"], points["y"]], axis=1), [[4.2 + 2.4, 0.0], [3.0, -3.6 - 1.1]],
+                               atol=1e-5)
+    np.testing.assert_allclose(points["yaw"], [0.0, -np.pi / 2], atol=1e-6)
+    np.testing.assert_allclose(points["width"], [3.6, 6.0], rtol=1e-6)
+    np.testing.assert_allclose(points["depth"], [4.8, 2.2], rtol=1e-6)
+    assert points["kind"].tolist() == [SLOT_PERPENDICULAR, SLOT_PARALLEL]
+    np.testing.assert_allclose(points["score"], [0.8, 0.7], rtol=1e-6)
+    assert points["junction_a"].tolist() == [0, 2] and points["junction_b"].tolist() == [1, 3]
+    ends = cloud_points(junction_cloud_message)
+    np.testing.assert_allclose(ends["x"][points["junction_b"]], points["bx"], atol=1e-6)
+    np.testing.assert_allclose(ends["y"][points["junction_b"]], points["by"], atol=1e-6)
+    np.testing.assert_allclose([(p.position.x, p.position.y) for p in poses.poses], [(6.6, 0.0), (3.0, -4.7)],
+                               atol=1e-9)
+    np.testing.assert_allclose([(p.orientation.z, p.orientation.w) for p in poses.poses],
+                               [(0.0, 1.0), (-np.sqrt(0.5), np.sqrt(0.5))], atol=1e-12)
+
+
+def test_a_frame_without_slots_gives_empty_planner_messages(harness_factory) -> None:
+    harness = harness_factory(qos_reliability="reliable", publish_debug_image=False)
+    lone = Junctions(x=[0.4], y=[0.4], direction=[0.0], shape=[SHAPE_T], score=[0.9])
+    harness.node.detector.detect = lambda image: Detection(lone, Slots.empty(), (image.shape[1], image.shape[0]))
+    publisher = harness.publisher(Image, "image")
+    harness.send(publisher, camera.frame_message(0, 160, 120, "bgr8", 0, None))
+    stamp = (100, 12345)
+    cloud, poses = harness.parking_slots[stamp], harness.slot_poses[stamp]
+    assert harness.junctions[stamp].width == 1
+    for header in (cloud.header, poses.header):
+        assert (header.stamp.sec, header.stamp.nanosec) == stamp and header.frame_id == "base_link"
+    assert (cloud.width, cloud.height, len(cloud.data), cloud.point_step) == (0, 1, 0, 56)
+    assert [f.name for f in cloud.fields] == ["x", "y", "z", "yaw", "width", "depth", "ax", "ay", "bx", "by",
+                                              "kind", "score", "junction_a", "junction_b"]
+    assert len(slot_points(cloud)) == 0 and len(poses.poses) == 0
 
 
 @pytest.mark.parametrize(
