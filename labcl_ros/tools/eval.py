@@ -1,11 +1,15 @@
 """`labcl_eval`: score parking-slot detections with the PS2.0 protocol of DMPR-PS and LaB-CL.
 
-Two modes:
+Three modes:
   labcl_eval --data DIR --checkpoint PATH --out DIR   detect with the `Detector`, then score
   labcl_eval --gt DIR --pred DIR [--out DIR]          score prediction files of any detector
+  labcl_eval --psdet DIR --checkpoint PATH [--out DIR]  detect on PSDet strips, score positions only
 
 Detections are decoded down to a low score (--sweep-floor) so the precision-recall curve can
-sweep the threshold; precision and recall are reported at the detector config's score threshold.
+sweep the threshold; precision and recall are reported at the operating threshold: --threshold,
+else the --params file's decode.score_threshold, else, when detecting, the detector config's
+(the node's default) and, with --gt/--pred, 0: foreign predictions are all scored, since their
+scores need not live on this model's scale. Every mode prints the threshold it used.
 Predictions are written as raw DMPR label JSON with a trailing score, so `--gt/--pred` on the
 written folder reproduces the numbers. Bad or missing files are reported by name and skipped.
 
@@ -14,6 +18,11 @@ again from the junctions above it (a low-scoring junction between two ends would
 a slot that the node publishes). Below it, as in DMPR-PS, the curve sweeps the slots inferred
 from all junctions above the floor by their own score (the smaller of their two junction scores).
 Junction NMS commutes with the threshold, so the junctions at the operating point are the node's.
+
+--psdet: each PSDet strip (labcl_ros.data.psdet) is placed in the 600 x 600 canvas beside the ego
+car, detected there, its junctions mapped back to the strip and scored by position only
+(labcl_ros.evaluation.positions: 10 px, one to one; the decoder's top and bottom band left out),
+with a row per drive and an overall row.
 """
 
 from __future__ import annotations
@@ -31,13 +40,31 @@ import numpy as np
 from labcl_ros.config import ConfigError, DetectorConfig, from_dict, load_yaml
 from labcl_ros.data.dataset import ImageError, SampleIndex, find_samples, load_samples, read_image, split_dir
 from labcl_ros.data.labels import PS2_IMAGE_SIZE, LabelError, prediction_dict, read_label, read_prediction, write_json
+from labcl_ros.data.psdet import (
+    DEFAULT_VAL_DRIVES,
+    StripSample,
+    find_strips,
+    from_canvas,
+    load_strips,
+    split_by_drive,
+    to_canvas,
+)
 from labcl_ros.evaluation.matching import EvalConfig
 from labcl_ros.evaluation.metrics import ImageResult, evaluate_image, summarise, summarise_by_category
+from labcl_ros.evaluation.positions import (
+    PositionConfig,
+    PositionResult,
+    format_positions,
+    match_positions,
+    position_summary_dict,
+    summarise_positions,
+    summarise_positions_by_group,
+)
 from labcl_ros.evaluation.report import format_categories, format_overall, pr_figure, summary_dict
 from labcl_ros.structures import Slots
 
 if TYPE_CHECKING:
-    from labcl_ros.detector import Detection
+    from labcl_ros.detector import Detection, Detector
 
 PROG = "labcl_eval"
 LOG = logging.getLogger(__name__)
@@ -71,10 +98,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Score parking-slot detections with the PS2.0 protocol (DMPR-PS, LaB-CL): a junction\n"
                     "matches within 10 px at 600 px, 30 degrees and the same shape; a slot when both of its\n"
                     "ordered ends do. Prints precision and recall at the operating threshold, the 11-point AP\n"
-                    "and a per-category table; with --out writes summary.json and pr_curve.png.",
+                    "and a per-category table; with --out writes summary.json and pr_curve.png. --psdet scores\n"
+                    "PSDet strips by junction position only, per drive. Every mode prints its threshold.",
         epilog="examples:\n"
                "  labcl_eval --data ps2.0 --checkpoint model.pt --out runs/eval\n"
-               "  labcl_eval --gt ps2.0 --pred runs/eval/predictions --out runs/rescore",
+               "  labcl_eval --gt ps2.0 --pred runs/eval/predictions --out runs/rescore\n"
+               "  labcl_eval --psdet ../shared/psdet --checkpoint model.pt --max-per-drive 100",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     detect = parser.add_argument_group("detect and score")
@@ -91,17 +120,28 @@ def build_parser() -> argparse.ArgumentParser:
     score.add_argument("--gt", type=Path, metavar="DIR", help="labels: a dataset root or a folder of label JSON files")
     score.add_argument("--pred", type=Path, metavar="DIR",
                        help="folder of prediction JSON files with the labels' stems")
+    psdet = parser.add_argument_group("detect on PSDet strips and score positions only")
+    psdet.add_argument("--psdet", type=Path, metavar="DIR",
+                       help="PSDet root (<Category>/<drive>/ with <drive>_xml/ labels): detect with --checkpoint "
+                            "and score junction positions within 10 px, per drive and overall")
+    psdet.add_argument("--drives", nargs="+", default=None, metavar="DRIVE",
+                       help="drives to score, as Category/drive, or 'all' "
+                            f"(default: the validation drives {', '.join(DEFAULT_VAL_DRIVES)})")
+    psdet.add_argument("--max-per-drive", type=int, default=None, metavar="N",
+                       help="score N strips per drive, spread evenly over it (its frames are consecutive)")
     common = parser.add_argument_group("common")
     common.add_argument("--split", default="testing", choices=["testing", "training"],
                         help="dataset split (default: testing)")
     common.add_argument("--out", type=Path, default=None, metavar="DIR",
                         help="output folder: predictions/, summary.json, pr_curve.png "
-                             "(required with --data)")
+                             "(required with --data; --psdet writes summary.json)")
     common.add_argument("--params", type=Path, default=None, metavar="YAML",
                         help="detector parameters: a ROS params file such as config/labcl.yaml or a plain "
                              "YAML mapping of decode/slots/geometry; its score threshold is the operating point")
     common.add_argument("--threshold", type=float, default=None, metavar="SCORE",
-                        help="operating score threshold (default: the detector config's decode.score_threshold)")
+                        help="operating score threshold (default: the --params file's decode.score_threshold; "
+                             "without one, the detector config's when detecting and 0, every prediction, "
+                             "with --gt/--pred)")
     common.add_argument("--sweep-floor", type=float, default=EvalConfig.sweep_floor, metavar="SCORE",
                         help=f"lowest score decoded for the PR curve (default: {EvalConfig.sweep_floor})")
     return parser
@@ -110,28 +150,55 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if (args.data is None) == (args.gt is None and args.pred is None):
-        parser.error("give either --data (detect and score) or --gt and --pred (score predictions)")
-    if args.data is None and (args.gt is None or args.pred is None):
+    scoring = args.gt is not None or args.pred is not None
+    if (args.data is not None) + scoring + (args.psdet is not None) != 1:
+        parser.error("give one of --data (detect and score), --gt and --pred (score predictions) "
+                     "or --psdet (detect on PSDet strips)")
+    if scoring and (args.gt is None or args.pred is None):
         parser.error("--gt and --pred go together")
     if args.data is not None and args.out is None:
         parser.error("--data needs --out for the predictions and the summary")
     if args.batch_size < 1 or (args.max_images is not None and args.max_images < 1):
         parser.error("--batch-size and --max-images must be at least 1")
+    if args.psdet is None and (args.drives is not None or args.max_per_drive is not None):
+        parser.error("--drives and --max-per-drive go with --psdet")
+    if args.psdet is not None and args.max_images is not None:
+        parser.error("--psdet takes --max-per-drive, not --max-images")
+    if args.max_per_drive is not None and args.max_per_drive < 1:
+        parser.error("--max-per-drive must be at least 1")
     try:
         detector_config = load_detector_params(args.params) if args.params else DetectorConfig()
-        threshold = detector_config.decode.score_threshold if args.threshold is None else args.threshold
+        threshold, source = operating_threshold(args, detector_config)
         config = EvalConfig(score_threshold=threshold, sweep_floor=min(args.sweep_floor, threshold))
         config.validate()
+        print(f"operating threshold: score >= {threshold:g} ({source})")
+        if args.psdet is not None:
+            _psdet_detect_and_score(args, detector_config, config, source)
+            return 0
         if args.data is not None:
             results, skipped, sources = _detect_and_score(args, detector_config, config)
         else:
             results, skipped, sources = _score_predictions(args, config)
+        sources["threshold_source"] = source
         _report(args, config, results, skipped, sources)
     except (EvalError, ConfigError, FileNotFoundError, OSError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def operating_threshold(args: argparse.Namespace, detector_config: DetectorConfig) -> tuple[float, str]:
+    """The score at which precision and recall are reported, and where it came from.
+
+    Scoring foreign predictions (--gt/--pred) filters nothing unless told to: another detector's
+    scores need not live on this model's scale, and this model's 0.98 would cut most of them."""
+    if args.threshold is not None:
+        return args.threshold, "--threshold"
+    if args.params is not None:
+        return detector_config.decode.score_threshold, f"decode.score_threshold of {args.params}"
+    if args.gt is not None:
+        return 0.0, "every prediction given: --gt/--pred without --threshold or --params"
+    return detector_config.decode.score_threshold, "decode.score_threshold of the default detector config"
 
 
 def _chunks(items: Sequence, size: int) -> Iterator[Sequence]:
@@ -148,16 +215,14 @@ def _index(root: Path, split: str, max_images: int | None) -> SampleIndex:
     return index
 
 
-def _detect_and_score(args: argparse.Namespace, detector_config: DetectorConfig,
-                      config: EvalConfig) -> tuple[list[ImageResult], list[str], dict]:
+def _make_detector(args: argparse.Namespace, detector_config: DetectorConfig,
+                   config: EvalConfig) -> tuple[Detector, DetectorConfig, Path]:
+    """The Detector decoding down to the sweep floor, that config, and the checkpoint's path."""
     # Imported here so that scoring prediction files never loads torch.
-    from tqdm import tqdm
-
     from labcl_ros.detector import Detector, default_model_path
     from labcl_ros.model.checkpoint import CheckpointError
 
     checkpoint = args.checkpoint or default_model_path()
-    index = _index(args.data, args.split, args.max_images)
     sweep_config = dataclasses.replace(
         detector_config, decode=dataclasses.replace(detector_config.decode, score_threshold=config.sweep_floor))
     try:
@@ -167,6 +232,15 @@ def _detect_and_score(args: argparse.Namespace, detector_config: DetectorConfig,
         raise EvalError(f"{exc}{hint}") from exc
     except ValueError as exc:  # a bad --device
         raise EvalError(str(exc)) from exc
+    return detector, sweep_config, checkpoint
+
+
+def _detect_and_score(args: argparse.Namespace, detector_config: DetectorConfig,
+                      config: EvalConfig) -> tuple[list[ImageResult], list[str], dict]:
+    from tqdm import tqdm
+
+    index = _index(args.data, args.split, args.max_images)
+    detector, sweep_config, checkpoint = _make_detector(args, detector_config, config)
     predictions_dir = args.out / "predictions"
     predictions_dir.mkdir(parents=True, exist_ok=True)
     skipped = list(index.skipped)
@@ -187,6 +261,71 @@ def _detect_and_score(args: argparse.Namespace, detector_config: DetectorConfig,
     sources = {"mode": "detect", "checkpoint": str(checkpoint), "data": str(args.data), "split": args.split,
                "params": str(args.params) if args.params else None, "device": str(detector.device)}
     return results, skipped, sources
+
+
+def _psdet_selection(root: Path, drives: list[str] | None, max_per_drive: int | None
+                     ) -> tuple[list[StripSample], list[str], list[str]]:
+    """The strips to score (per drive, N spread evenly when capped), the skipped files, the drives."""
+    index = find_strips(root)
+    if not index.samples:
+        raise EvalError(f"{root}: no labelled PSDet strips found ({len(index.skipped)} files skipped)")
+    known = sorted({s.drive for s in index.samples})
+    if drives is None:
+        wanted = list(DEFAULT_VAL_DRIVES)
+    elif drives == ["all"]:
+        wanted = known
+    else:
+        wanted = list(drives)
+    try:
+        _, selected = split_by_drive(index.samples, wanted)
+    except ValueError as exc:
+        raise EvalError(str(exc)) from exc
+    chosen: list[StripSample] = []
+    for drive in sorted(set(wanted)):
+        strips = [s for s in selected if s.drive == drive]
+        if max_per_drive is not None and len(strips) > max_per_drive:
+            # Consecutive frames are near duplicates: spread the sample over the whole drive.
+            picks = np.unique(np.linspace(0, len(strips) - 1, max_per_drive).round().astype(np.int64))
+            strips = [strips[k] for k in picks]
+        chosen.extend(strips)
+    return chosen, list(index.skipped), sorted(set(wanted))
+
+
+def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorConfig, config: EvalConfig,
+                            threshold_source: str) -> None:
+    from tqdm import tqdm
+
+    samples, skipped, drives = _psdet_selection(args.psdet, args.drives, args.max_per_drive)
+    position_config = PositionConfig(boundary=detector_config.decode.boundary)
+    position_config.validate()
+    detector, _, checkpoint = _make_detector(args, detector_config, config)
+    results: list[PositionResult] = []
+    with tqdm(total=len(samples), desc="detect", unit="strip", disable=None, file=sys.stderr) as progress:
+        for batch in _chunks(samples, args.batch_size):
+            loaded, bad = load_strips(list(batch))
+            skipped.extend(bad)
+            placed = [to_canvas(image, points, sample.side)[0] for sample, image, points in loaded]
+            for (sample, _, points), detection in zip(loaded, detector.detect_batch(placed)):
+                u, v = from_canvas(detection.junctions.x, detection.junctions.y, sample.side)
+                results.append(match_positions(np.stack([u, v], axis=1), detection.junctions.score, points,
+                                               position_config, f"{sample.drive}/{sample.image_path.stem}",
+                                               sample.drive))
+            progress.update(len(batch))
+    if not results:
+        raise EvalError(f"no strip could be scored ({len(skipped)} files skipped)")
+    overall = summarise_positions(results, config.score_threshold)
+    by_drive = summarise_positions_by_group(results, config.score_threshold)
+    print(format_positions(overall, by_drive, position_config))
+    print(f"skipped {len(skipped)} files" + (" (named above)" if skipped else ""))
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        summary = {"mode": "psdet", "checkpoint": str(checkpoint), "psdet": str(args.psdet), "drives": drives,
+                   "max_per_drive": args.max_per_drive, "params": str(args.params) if args.params else None,
+                   "device": str(detector.device), "threshold": config.score_threshold,
+                   "threshold_source": threshold_source, "sweep_floor": config.sweep_floor,
+                   **position_summary_dict(overall, by_drive, position_config), "skipped": skipped}
+        write_json(args.out / "summary.json", summary)
+        print(f"wrote {args.out / 'summary.json'}")
 
 
 def _scored_slots(detection: Detection, threshold: float, config: DetectorConfig) -> Slots:

@@ -16,6 +16,7 @@ from labcl_ros.structures import SHAPE_T, Junctions, Slots
 from labcl_ros.tools.eval import load_detector_params, main
 
 PX = 1.0 / 600.0
+SHIPPED_MODEL = Path(__file__).resolve().parents[2] / "labcl_ros" / "models" / "labcl_light_synth.pt"
 
 
 def junctions(points: list[tuple[float, float, float, float]]) -> Junctions:
@@ -100,6 +101,27 @@ def test_gt_pred_end_to_end_with_categories_and_skipped_files(tmp_path: Path, ca
                for line in summary["skipped"])
 
 
+def test_gt_pred_scores_every_prediction_without_a_threshold(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A foreign detector's scores need not live on the shipped model's scale (0.98)."""
+    data, pred, out = tmp_path / "ps", tmp_path / "pred", tmp_path / "out"
+    make_dataset(data, {"indoor": ["i1", "i2"]})
+    write_prediction(pred, "i1", [(150, 200, 0, 0.3), (150, 360, 0, 0.55)], [(0, 1)], [0.3])
+    write_prediction(pred, "i2", [(151, 201, 0, 0.7), (150, 361, 0, 1.0)], [(0, 1)], [0.7])
+    assert main(["--gt", str(data), "--pred", str(pred), "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    for kind in ("junctions", "slots"):
+        assert summary[kind]["threshold"] == 0.0
+        assert summary[kind]["recall"] == 1.0 and summary[kind]["precision"] == 1.0
+    assert summary["threshold_source"].startswith("every prediction given")
+    printed = capsys.readouterr().out
+    assert "operating threshold: score >= 0 (every prediction given" in printed
+    # Told otherwise, it filters: at 0.5 the 0.3 junction and slot are left out.
+    assert main(["--gt", str(data), "--pred", str(pred), "--out", str(out), "--threshold", "0.5"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["junctions"]["recall"] == pytest.approx(3 / 4) and summary["slots"]["recall"] == 0.5
+    assert "operating threshold: score >= 0.5 (--threshold)" in capsys.readouterr().out
+
+
 def test_params_threshold_sets_the_operating_point(tmp_path: Path) -> None:
     data, pred, out = tmp_path / "ps", tmp_path / "pred", tmp_path / "out"
     make_dataset(data, {"indoor": ["i1"]})
@@ -110,6 +132,7 @@ def test_params_threshold_sets_the_operating_point(tmp_path: Path) -> None:
     assert main(["--gt", str(data), "--pred", str(pred), "--out", str(out), "--params", str(params)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["junctions"]["threshold"] == 0.3
+    assert summary["threshold_source"] == f"decode.score_threshold of {params}"
     assert summary["slots"]["true_positives"] == 1
     assert main(["--gt", str(data), "--pred", str(pred), "--out", str(out), "--threshold", "0.5"]) == 0  # default 0.5
     assert json.loads((out / "summary.json").read_text())["slots"]["true_positives"] == 0
@@ -148,9 +171,13 @@ def test_detect_and_score_end_to_end_with_a_tiny_checkpoint(tmp_path: Path, tiny
     printed = capsys.readouterr().out
     assert "junctions  precision" in printed and "slots      precision" in printed
 
-    # Scoring the written predictions reproduces the numbers.
+    assert "operating threshold: score >= 0.98 (decode.score_threshold of the default detector config)" in printed
+    assert summary["threshold_source"].startswith("decode.score_threshold")
+
+    # Scoring the written predictions at the same threshold reproduces the numbers.
     rescored = tmp_path / "rescored"
-    assert main(["--gt", str(data), "--pred", str(out / "predictions"), "--out", str(rescored)]) == 0
+    assert main(["--gt", str(data), "--pred", str(out / "predictions"), "--out", str(rescored),
+                 "--threshold", str(summary["junctions"]["threshold"])]) == 0
     again = json.loads((rescored / "summary.json").read_text())
     for kind in ("junctions", "slots"):
         for key in ("true_positives", "false_positives", "false_negatives", "predictions", "average_precision"):
@@ -200,6 +227,11 @@ def test_no_labels_or_missing_folders_are_clear_errors(tmp_path: Path, capsys: p
     ["--gt", "a", "--pred", "b", "--data", "c", "--out", "d"],
     ["--data", "c"],
     ["--data", "c", "--out", "d", "--batch-size", "0"],
+    ["--psdet", "p", "--data", "c", "--out", "d"],
+    ["--psdet", "p", "--gt", "a", "--pred", "b"],
+    ["--psdet", "p", "--max-per-drive", "0"],
+    ["--psdet", "p", "--max-images", "3"],
+    ["--data", "c", "--out", "d", "--drives", "all"],
 ])
 def test_bad_argument_combinations_exit_with_usage(argv: list[str], capsys: pytest.CaptureFixture) -> None:
     with pytest.raises(SystemExit) as exit_info:
@@ -254,3 +286,130 @@ def test_bad_params_file_exits_with_a_message(tmp_path: Path, capsys: pytest.Cap
     bad.write_text("decode: [1, 2\n")
     assert main(["--gt", str(tmp_path), "--pred", str(tmp_path), "--params", str(bad)]) == 2
     assert "bad.yaml" in capsys.readouterr().err
+
+
+# --psdet: PSDet strips (LabelMe XML key points in the 192 x 600 frame) placed in the canvas.
+
+def strip_label(points: list[tuple[float, float]]) -> str:
+    objects = "".join(f"<object><name>0{k} key_point</name><deleted>0</deleted><polygon><pt><x>{x}</x><y>{y}</y>"
+                      f"</pt></polygon></object>" for k, (x, y) in enumerate(points))
+    return f"<annotation>{objects}<imagesize><nrows>600</nrows><ncols>192</ncols></imagesize></annotation>"
+
+
+def write_psdet_strip(root: Path, drive: str, stem: str, points: list[tuple[float, float]], half: bool) -> None:
+    """A grey strip with a white dot under every labelled point, at full or half size."""
+    scale = 0.5 if half else 1.0
+    image = np.full((int(600 * scale), int(192 * scale), 3), 60, np.uint8)
+    for x, y in points:
+        cv2.circle(image, (round(x * scale), round(y * scale)), max(2, round(4 * scale)), (255, 255, 255), -1)
+    category, name = drive.split("/")
+    (root / category / name).mkdir(parents=True, exist_ok=True)
+    (root / category / f"{name}_xml").mkdir(parents=True, exist_ok=True)
+    assert cv2.imwrite(str(root / category / name / f"{stem}.jpg"), image)
+    (root / category / f"{name}_xml" / f"{stem}.xml").write_text(strip_label(points))
+
+
+PSDET_STRIPS = {
+    "Oblique/d_R": [("000001", [(40.0, 100.0), (60.0, 260.0), (50.0, 450.0)], True),
+                    ("000002", [(150.0, 200.0), (30.0, 10.0)], False),  # (30, 10) lies in the top band
+                    ("000003", [(100.0, 300.0)], True)],
+    "Grass/g_L": [("000007", [(120.0, 150.0), (140.0, 420.0)], True),
+                  ("000008", [(90.0, 590.0)], False)],  # only a band label
+}
+
+
+def make_psdet(root: Path) -> None:
+    for drive, strips in PSDET_STRIPS.items():
+        for stem, points, half in strips:
+            write_psdet_strip(root, drive, stem, points, half)
+    write_psdet_strip(root, "Grass/g_L", "000009", [], False)
+    (root / "Grass" / "g_L_xml" / "000009.xml").write_text("<annotation><object>")  # malformed
+    write_psdet_strip(root, "Grass/g_L", "000010", [], False)
+    (root / "Grass" / "g_L_xml" / "000010.xml").unlink()  # an image without a label
+
+
+def psdet_rows(printed: str) -> dict[str, list[str]]:
+    return {line.split()[0]: line.split() for line in printed.splitlines()
+            if line.split() and line.split()[0] in ("Oblique/d_R", "Grass/g_L", "overall")}
+
+
+def test_psdet_with_the_shipped_model_prints_rows_per_drive_and_a_consistent_summary(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    root, out = tmp_path / "psdet", tmp_path / "out"
+    make_psdet(root)
+    assert main(["--psdet", str(root), "--checkpoint", str(SHIPPED_MODEL), "--drives", "Oblique/d_R", "Grass/g_L",
+                 "--device", "cpu", "--out", str(out), "--batch-size", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert "operating threshold: score >= 0.98" in printed
+    assert "position-only junctions" in printed and "within 10 px" in printed
+    assert "within 30 px of the top or bottom edge" in printed
+    rows = psdet_rows(printed)
+    assert set(rows) == {"Oblique/d_R", "Grass/g_L", "overall"}
+    assert rows["Oblique/d_R"][1:3] == ["3", "5"] and rows["Grass/g_L"][1:3] == ["2", "2"]
+    assert rows["overall"][1:3] == ["5", "7"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["mode"] == "psdet" and summary["threshold"] == 0.98
+    assert summary["drives"] == ["Grass/g_L", "Oblique/d_R"]
+    overall, groups = summary["overall"], summary["groups"]
+    assert overall["images"] == 5 and overall["labels"] == 7 and overall["excluded_labels"] == 2
+    for key in ("images", "labels", "true_positives", "false_positives", "false_negatives", "predictions",
+                "excluded_labels", "excluded_predictions"):
+        assert sum(g[key] for g in groups.values()) == overall[key], key
+    for entry in (overall, *groups.values()):
+        assert entry["true_positives"] + entry["false_negatives"] == entry["labels"]
+        assert entry["true_positives"] + entry["false_positives"] == entry["predictions"]
+        assert entry["predictions"] <= entry["predictions_above_floor"]
+    assert len(summary["skipped"]) == 2
+    assert any("000009.xml" in line for line in summary["skipped"])
+    assert any("000010.jpg" in line for line in summary["skipped"])
+
+    # --max-per-drive caps each drive; 'all' takes every drive.
+    assert main(["--psdet", str(root), "--checkpoint", str(SHIPPED_MODEL), "--drives", "all", "--device", "cpu",
+                 "--max-per-drive", "1", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert {name: g["images"] for name, g in summary["groups"].items()} == {"Grass/g_L": 1, "Oblique/d_R": 1}
+
+
+def test_psdet_maps_canvas_detections_back_to_the_strip(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                       capsys: pytest.CaptureFixture) -> None:
+    """A stand-in detector that finds the white dots in the canvas: every label outside the band is
+    found, so the strips went into the canvas at their side's offset and came back."""
+    from labcl_ros.detector import Detection, Detector
+
+    def detect_dots(self: Detector, images: list[np.ndarray]) -> list[Detection]:
+        detections = []
+        for image in images:
+            assert image.shape == (600, 600, 3)
+            count, _, _, centres = cv2.connectedComponentsWithStats((image[..., 0] > 200).astype(np.uint8))
+            x, y = centres[1:, 0] + 0.5, centres[1:, 1] + 0.5  # pixel centres to continuous coordinates
+            inside = (y >= 30) & (y <= 570)  # what the decoder's boundary keeps
+            n = int(inside.sum())
+            found = Junctions(x[inside] / 600, y[inside] / 600, np.zeros(n), np.full(n, SHAPE_T), np.full(n, 0.99))
+            detections.append(Detection(found, Slots.empty(), (600, 600)))
+        return detections
+
+    monkeypatch.setattr(Detector, "detect_batch", detect_dots)
+    root, out = tmp_path / "psdet", tmp_path / "out"
+    make_psdet(root)
+    assert main(["--psdet", str(root), "--checkpoint", str(SHIPPED_MODEL), "--drives", "all", "--device", "cpu",
+                 "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    for entry in (summary["overall"], *summary["groups"].values()):
+        assert entry["precision"] == 1.0 and entry["recall"] == 1.0
+    assert summary["overall"]["true_positives"] == 7
+    rows = psdet_rows(capsys.readouterr().out)
+    assert rows["overall"][7:9] == ["1.000", "1.000"]
+
+
+def test_psdet_unknown_drives_and_missing_roots_are_clear_errors(tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture) -> None:
+    root = tmp_path / "psdet"
+    make_psdet(root)
+    # The default validation drives are not in this tree: the error lists the ones that are.
+    assert main(["--psdet", str(root), "--checkpoint", str(SHIPPED_MODEL)]) == 2
+    err = capsys.readouterr().err
+    assert "unknown drive(s)" in err and "known drives: Grass/g_L, Oblique/d_R" in err
+    assert main(["--psdet", str(root), "--drives", "Oblique/nope_R"]) == 2
+    assert "Oblique/nope_R" in capsys.readouterr().err
+    assert main(["--psdet", str(tmp_path / "absent")]) == 2
+    assert "absent" in capsys.readouterr().err
