@@ -31,14 +31,18 @@ from labcl_ros.bag.writer import BagWriter
 from labcl_ros.config import DetectorConfig
 from labcl_ros.data.labels import prediction_dict, write_json
 from labcl_ros.detector import Detection, Detector
-from labcl_ros.ros.messages import junction_cloud, raw_image, slot_markers
+from labcl_ros.ros.messages import junction_cloud, parking_slot_cloud, raw_image, slot_markers, slot_pose_array
 from labcl_ros.visualization import draw_detection
 
 JUNCTIONS_TOPIC = "/junctions"
+PARKING_SLOTS_TOPIC = "/parking_slots"
+SLOT_POSES_TOPIC = "/slot_poses"
 SLOTS_TOPIC = "/slots"
 DEBUG_IMAGE_TOPIC = "/debug_image"
-OUTPUT_TYPES = {
+OUTPUT_TYPES = {  # in the node's publishing order
     JUNCTIONS_TOPIC: "sensor_msgs/msg/PointCloud2",
+    PARKING_SLOTS_TOPIC: "sensor_msgs/msg/PointCloud2",
+    SLOT_POSES_TOPIC: "geometry_msgs/msg/PoseArray",
     SLOTS_TOPIC: "visualization_msgs/msg/MarkerArray",
     DEBUG_IMAGE_TOPIC: "sensor_msgs/msg/Image",
 }
@@ -127,8 +131,9 @@ def replay(options: ReplayOptions, detector: Detector | None = None,
         outputs = _Outputs(options, bag.rate_hz)
         try:
             with BagWriter(options.out_bag, options.storage) as out:
-                for topic in (JUNCTIONS_TOPIC, SLOTS_TOPIC) + ((DEBUG_IMAGE_TOPIC,) if options.debug_image else ()):
-                    out.add_topic(topic, OUTPUT_TYPES[topic])
+                for topic in OUTPUT_TYPES:
+                    if topic != DEBUG_IMAGE_TOPIC or options.debug_image:
+                        out.add_topic(topic, OUTPUT_TYPES[topic])
                 with tqdm(total=bag.frame_count, desc="replay", unit="frame", file=sys.stderr,
                           disable=not options.progress) as bar:
                     batch: list[Frame] = []
@@ -160,9 +165,9 @@ def _process(batch: Sequence[Frame], detector: Detector, out: BagWriter, outputs
     detections = detector.detect_batch([frame.image for frame in batch])
     for frame, detection in zip(batch, detections):
         header = Header(stamp=Time(sec=frame.sec, nanosec=frame.nanosec), frame_id=options.frame_id)
-        out.write(JUNCTIONS_TOPIC, frame.log_time,
-                  serialize_message(junction_cloud(detection, detector.config, header)))
-        out.write(SLOTS_TOPIC, frame.log_time, serialize_message(slot_markers(detection, detector.config, header)))
+        for topic, build in ((JUNCTIONS_TOPIC, junction_cloud), (PARKING_SLOTS_TOPIC, parking_slot_cloud),
+                             (SLOT_POSES_TOPIC, slot_pose_array), (SLOTS_TOPIC, slot_markers)):
+            out.write(topic, frame.log_time, serialize_message(build(detection, detector.config, header)))
         annotated = draw_detection(frame.image, detection) if outputs.wants_drawing else None
         if options.debug_image:
             out.write(DEBUG_IMAGE_TOPIC, frame.log_time, serialize_message(raw_image(annotated, header, "bgr8")))

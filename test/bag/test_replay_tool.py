@@ -52,7 +52,7 @@ def test_params_file_sets_thresholds_frame_and_debug_image(tmp_path: Path, bag_o
         assert "4 frames from /image" in capsys.readouterr().out
         counts[threshold], frames, topics = _junction_counts(out)
         assert frames == {"odom"}
-        assert topics == {"/junctions", "/slots", "/debug_image"}
+        assert topics == {"/junctions", "/parking_slots", "/slot_poses", "/slots", "/debug_image"}
     assert sum(counts[0.05]) > 0 and sum(counts[0.999]) == 0
     assert np.all(np.array(counts[0.05]) >= np.array(counts[0.999]))
 
