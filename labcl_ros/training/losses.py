@@ -50,28 +50,41 @@ def balanced_contrastive(anchors: torch.Tensor, labels: torch.Tensor, prototypes
     num_classes = prototypes.shape[0]
     if len(anchors) == 0:
         return _zero(anchors, prototypes), _zero(anchors, prototypes)
-    z = anchors.float()
+    # The loss is a mean over anchors, so they may be taken grouped by class; the contrast set is
+    # laid out class by class (anchors, bank, prototype), so each class's term is one column block
+    # and no N x (N + M + K) weight or mask tensor is ever built.
+    labels, order = torch.sort(labels, stable=True)
+    z = anchors.float()[order]
     if bank is None or len(bank) == 0:
         bank = z.new_zeros((0, z.shape[1]))
         bank_labels = labels.new_zeros(0)
-    contrast = torch.cat([z, bank.float().detach(), prototypes.float()])
-    contrast_labels = torch.cat([labels, bank_labels.to(labels), torch.arange(num_classes, device=z.device)])
+    bank = bank.float().detach()
+    bank_labels = bank_labels.to(labels)
+    classes = torch.arange(num_classes, device=z.device)
+    anchor_count = torch.bincount(labels, minlength=num_classes)
+    bank_count = torch.bincount(bank_labels, minlength=num_classes)
+    blocks = [torch.cat([z[labels == k], bank[bank_labels == k], prototypes[k:k + 1].float()])
+              for k in range(num_classes)]
+    contrast = torch.cat(blocks)
+    class_size = (anchor_count + bank_count + 1).float()  # n_k = |A_k| + |M_k| + 1
+    block_end = torch.cumsum(class_size.long(), 0)
+    block_start = block_end - class_size.long()
     n = len(z)
-    class_size = torch.bincount(contrast_labels, minlength=num_classes).float()  # n_k = |A_k| + |M_k| + 1
     similarity = (z / temperature) @ contrast.T  # (N, N + M + K)
-    own_class = contrast_labels[None, :] == labels[:, None]
+    log_weight = class_size.log().expand(n, num_classes)
     if denominator == "bcl":
-        self_index = torch.arange(n, device=z.device)
-        similarity = similarity.index_put((self_index, self_index), z.new_tensor(float("-inf")))
+        # Anchor i is the r-th anchor of its class: column block_start[y_i] + r.
+        rank = torch.arange(n, device=z.device) - (torch.cumsum(anchor_count, 0) - anchor_count)[labels]
+        similarity.index_put_((torch.arange(n, device=z.device), block_start[labels] + rank),
+                              z.new_tensor(float("-inf")))
         # Own class: 1 / (n_y - 1); n_y >= 2 because the anchor and the prototype are both in it.
-        log_weight = torch.where(own_class, (class_size[labels] - 1.0).log()[:, None],
-                                 class_size.log()[contrast_labels][None, :])
-    else:
-        log_weight = class_size.log()[contrast_labels][None, :]
-    log_denominator = torch.logsumexp(similarity - log_weight, dim=1)
+        own = labels[:, None] == classes[None, :]
+        log_weight = torch.where(own, (class_size - 1.0).log().expand(n, num_classes), log_weight)
+    per_class = torch.stack([torch.logsumexp(similarity[:, int(start):int(end)], dim=1)
+                             for start, end in zip(block_start, block_end)], dim=1)  # (N, K)
+    log_denominator = torch.logsumexp(per_class - log_weight, dim=1)
 
-    one_hot = F.one_hot(contrast_labels, num_classes).float()  # (N + M + K, K)
-    class_sums = one_hot.T @ contrast  # (K, D)
+    class_sums = torch.stack([block.sum(0) for block in blocks])  # (K, D)
     self_similarity = (z * z).sum(1)
     num_positives = class_size[labels] - 1.0  # |A_y| + |M_y| >= 1 thanks to the prototype
     positive_similarity = ((z * class_sums[labels]).sum(1) - self_similarity) / num_positives
@@ -79,8 +92,7 @@ def balanced_contrastive(anchors: torch.Tensor, labels: torch.Tensor, prototypes
     if not attraction:
         return contrastive, _zero(z)
     # sum_p (z_i.z_p - 1)^2 = z_i^T C_y z_i - (z_i.z_i)^2 - 2 sum_p z_i.z_p + |P(i)|, C_k = sum_{j in k} z_j z_j^T.
-    quadratic = torch.stack([((z @ ((contrast.T * one_hot[:, k]) @ contrast)) * z).sum(1)
-                             for k in range(num_classes)], dim=1)  # (N, K): z_i^T C_k z_i
+    quadratic = torch.stack([((z @ (block.T @ block)) * z).sum(1) for block in blocks], dim=1)  # (N, K)
     squares = quadratic.gather(1, labels[:, None]).squeeze(1) - self_similarity ** 2
     pull = (squares - 2.0 * positive_similarity * num_positives + num_positives) / num_positives
     return contrastive, pull.mean()
