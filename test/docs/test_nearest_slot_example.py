@@ -101,3 +101,11 @@ def test_the_example_runs_as_a_node() -> None:
     (line,) = [line for line in lines if "nearest:" in line][:1]
     assert "perpendicular slot at (3.50, 0.00) m, heading in 0 deg, 3.00 m wide, 5.00 m deep" in line
     assert "in base_link at 7.000000250" in line
+
+
+def test_the_readme_shows_the_example_as_it_is() -> None:
+    """The README's excerpt of the example is the example's own code, not a copy that drifts."""
+    readme = (EXAMPLE.parents[2] / "README.md").read_text()
+    section = readme[readme.index("**Slots for a planner.**"):]
+    excerpt = section[section.index("```python\n") + len("```python\n"):section.index("\n```\n")]
+    assert "def nearest_slot" in excerpt and excerpt in EXAMPLE.read_text()
