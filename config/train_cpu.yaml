@@ -1,10 +1,12 @@
-# The model we ship (labcl_light_synth.pt): the paper's losses and schedule on a light backbone
-# at 256 px, G 16, sized for two CPU cores: 1,000 training images x 24 epochs = 3,000 steps of
-# 8 images (3 views each). Measured with 2 threads: 0.8 s a step on a quiet machine (175 steps
-# in 134-144 s), 1.2-2.8 s when shared, plus a few seconds of validation per epoch: about
-# 40 minutes quiet, 60-90 minutes on a busy shared machine.
-#   labcl_synth --out data/synth --count 1120 --seed 1 --test-fraction 0.1
-#   labcl_train --config config/train_cpu.yaml --data data/synth --out runs/cpu --threads 2
+# The model we ship (labcl_light_mixed.pt): the paper's losses and schedule on a light backbone
+# at 256 px, G 16, sized for two CPU cores, on a mixture of real PSDet strips (position-only
+# labels: shape and direction losses masked out there) and synthetic PS2.0-like scenes (every
+# label), fine-tuned from the synthetic-only model, on the fast path (bf16 on AMX).
+#   labcl_synth --out data_synth --count 3000 --seed 1 --test-fraction 0.05
+#   labcl_train --config config/train_cpu.yaml --out runs/shipped --threads 1 \
+#       --init labcl_ros/models/labcl_light_synth.pt
+# Paths are taken from the working directory (the repository root); ../shared/psdet is the PSDet
+# copy beside the repository. 16 epochs x 250 steps of 8 images (3 views each).
 model:
   backbone: light
   input_size: 256
@@ -14,7 +16,7 @@ model:
   projector_out: 128
   prototype_hidden: 256
 backbone_weights: null
-epochs: 24
+epochs: 16
 batch_size: 8
 lr: 1.0e-3
 lr_decay_at: [0.8, 0.9]
@@ -22,11 +24,13 @@ lr_decay_factor: 0.1
 seed: 0
 workers: 0
 device: cpu
-amp: false
+amp: true
 cache_images: true
 cache_scale: 1.25
-max_images: 1000
-max_val_images: 120
+steps_per_epoch: 250
+data:
+  - {path: data_synth, format: ps2, weight: 0.5}
+  - {path: ../shared/psdet, format: psdet, weight: 0.5, max_val_images: 100}   # 100 per validation drive
 loss:
   temperature: 0.1
   weights: {cl_sh: 1.0, cl_id: 1.0, a_id: 10.0, lc_sh: 1.0, lc_id: 100.0, reg: 1.0}
@@ -36,6 +40,7 @@ loss:
   hard_negative_fraction: 0.02
   bank_size: 256
   background_anchors: null   # every cell is contrasted (8 x 2 x 256 = 4,096 anchors), as in the paper
+  denominator: bcl           # BCL's form: the anchor's own exp(1/tau) self term teaches nothing
 augment:
   rotation_deg: 180.0
   crop_scale: [0.7, 1.0]

@@ -268,3 +268,16 @@ def split_by_drive(samples: Sequence[StripSample], val_drives: Sequence[str]
     train = [s for s in samples if s.drive not in wanted]
     val = [s for s in samples if s.drive in wanted]
     return train, val
+
+
+def spread_per_drive(samples: Sequence[StripSample], per_drive: int | None) -> list[StripSample]:
+    """At most `per_drive` strips of each drive, spread evenly over it: consecutive frames are near
+    duplicates, so the first N would see one stretch of road."""
+    chosen: list[StripSample] = []
+    for drive in sorted({s.drive for s in samples}):
+        strips = [s for s in samples if s.drive == drive]
+        if per_drive is not None and len(strips) > per_drive:
+            picks = np.unique(np.linspace(0, len(strips) - 1, per_drive).round().astype(np.int64))
+            strips = [strips[k] for k in picks]
+        chosen.extend(strips)
+    return chosen

@@ -47,6 +47,7 @@ from labcl_ros.data.psdet import (
     from_canvas,
     load_strips,
     split_by_drive,
+    spread_per_drive,
     to_canvas,
 )
 from labcl_ros.evaluation.matching import EvalConfig
@@ -280,14 +281,7 @@ def _psdet_selection(root: Path, drives: list[str] | None, max_per_drive: int | 
         _, selected = split_by_drive(index.samples, wanted)
     except ValueError as exc:
         raise EvalError(str(exc)) from exc
-    chosen: list[StripSample] = []
-    for drive in sorted(set(wanted)):
-        strips = [s for s in selected if s.drive == drive]
-        if max_per_drive is not None and len(strips) > max_per_drive:
-            # Consecutive frames are near duplicates: spread the sample over the whole drive.
-            picks = np.unique(np.linspace(0, len(strips) - 1, max_per_drive).round().astype(np.int64))
-            strips = [strips[k] for k in picks]
-        chosen.extend(strips)
+    chosen = spread_per_drive(selected, max_per_drive)
     return chosen, list(index.skipped), sorted(set(wanted))
 
 

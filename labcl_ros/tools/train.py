@@ -1,11 +1,13 @@
 """`labcl_train`: LaB-CL training, its ablation, and the embedding plot.
 
-  labcl_train --config config/train_cpu.yaml --data DIR --out DIR [--resume DIR/last.pt] [overrides]
+  labcl_train --config config/train_cpu.yaml --out DIR [--data DIR] [--resume DIR/last.pt] [overrides]
+  labcl_train --config FILE --data DIR --out DIR --init MODEL.pt            fine-tune a model on your data
   labcl_train --ablation --config FILE --data DIR --out DIR [overrides]     the five rows of Table 2
   labcl_train --plot-embeddings CHECKPOINT --data DIR --out fig.png         the paper's Figure 7
 
-DIR is a PS2.0-style dataset (training/ and testing/all/); without a testing split a seeded
-tenth of the training images is held out for validation. The output folder receives last.pt,
+--data DIR is a PS2.0-style dataset (training/ and testing/all/); without a testing split a
+seeded tenth of the training images is held out for validation. Without --data the config's
+'data' list mixes sources by weight (PS2.0-format folders and PSDet strips). The output folder receives last.pt,
 best.pt (by slot F1, or junction F1 when the data has no slots), log.csv and curves.png.
 Ctrl-C finishes the current step, writes last.pt and exits; --resume continues exactly.
 Multi-GPU or multi-machine: torchrun --nproc-per-node N -m labcl_ros.tools.train --config ...
@@ -33,11 +35,14 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="\n\n".join(__doc__.split("\n\n")[1:]))
     parser.add_argument("--config", type=Path, help="training config YAML (config/train_cpu.yaml, train_ps2.yaml)")
-    parser.add_argument("--data", type=Path, required=True, help="dataset folder (PS2.0 layout)")
+    parser.add_argument("--data", type=Path,
+                        help="dataset folder (PS2.0 layout); without it, the config's 'data' mixture")
     parser.add_argument("--out", type=Path, required=True,
                         help="output folder (training, ablation) or PNG file (--plot-embeddings)")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--resume", type=Path, metavar="CHECKPOINT", help="continue a run from its last.pt")
+    mode.add_argument("--init", type=Path, metavar="CHECKPOINT",
+                      help="start a new run from a model's weights (the shipped model included: fine-tuning)")
     mode.add_argument("--ablation", action="store_true",
                       help="train the five rows of the paper's Table 2 in OUT/<row>/ and print the table")
     mode.add_argument("--plot-embeddings", type=Path, metavar="CHECKPOINT",
@@ -90,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(args.threads)
     try:
         if args.plot_embeddings is not None:
+            if args.data is None:
+                parser.error("--plot-embeddings needs --data")
             from labcl_ros.training.embedding_plot import plot_embeddings
 
             summary = plot_embeddings(args.plot_embeddings, args.data, args.out,
@@ -98,9 +105,11 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.config is None:
             parser.error("--config is required for training and --ablation")
-        if not args.data.is_dir():
+        if args.data is not None and not args.data.is_dir():
             raise FileNotFoundError(f"{args.data}: dataset folder not found")
         config = apply_overrides(load_train_config(args.config), args)
+        if args.data is None and not config.data:
+            parser.error(f"--data is required: {args.config} lists no 'data' sources")
         if args.ablation:
             from labcl_ros.training.ablation import run_ablation
 
@@ -108,7 +117,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         from labcl_ros.training.trainer import Trainer
 
-        trainer = Trainer(config, args.data, args.out, resume=args.resume, progress=not args.no_progress)
+        trainer = Trainer(config, args.data, args.out, resume=args.resume, progress=not args.no_progress,
+                          init=args.init)
         status = trainer.fit()
         return 130 if status == "interrupted" else 0
     except (ConfigError, CheckpointError, LabelError, FileNotFoundError, ValueError) as exc:

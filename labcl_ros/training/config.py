@@ -87,6 +87,33 @@ class LossConfig:
                 raise ConfigError(f"loss.weights.{name} must be >= 0, got {value}")
 
 
+DATA_FORMATS = ("ps2", "psdet")
+
+
+@dataclass
+class DataSource:
+    """One training dataset of a mixture. "ps2": PS2.0's layout with DMPR labels (PS2.0 itself,
+    the synthetic scenes, your own data); "psdet": PSDet strips with position-only labels."""
+
+    path: str  # relative paths are taken from the working directory
+    format: str = "ps2"
+    weight: float = 1.0  # share of the training draws, against the other sources' weights
+    # psdet: drives held out for validation (null: labcl_ros.data.psdet.DEFAULT_VAL_DRIVES).
+    val_drives: list[str] | None = None
+    max_images: int | None = None  # ps2: the first N by name; psdet: N spread evenly over the drives
+    max_val_images: int | None = None  # ps2: the first N; psdet: N per validation drive, spread evenly
+
+    def validate(self) -> None:
+        if self.format not in DATA_FORMATS:
+            raise ConfigError(f"data format must be one of {', '.join(DATA_FORMATS)}, got {self.format!r}")
+        if not self.weight > 0:
+            raise ConfigError(f"data weight must be positive, got {self.weight} for {self.path}")
+        for name in ("max_images", "max_val_images"):
+            value = getattr(self, name)
+            if value is not None and value < 1:
+                raise ConfigError(f"data {name} must be >= 1 or null, got {value}")
+
+
 @dataclass
 class TrainConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -102,7 +129,8 @@ class TrainConfig:
     seed: int = 0
     workers: int = 0
     device: str = "auto"
-    # Mixed precision on CUDA (bfloat16 autocast); the losses always run in float32.
+    # The fast path, on CUDA and on CPUs with AMX: bfloat16 autocast of the network, and the
+    # contrastive similarity matmuls from bfloat16 inputs; the rest of the losses stays float32.
     amp: bool = False
     max_images: int | None = None  # first N training images (sorted by name)
     max_val_images: int | None = None
@@ -112,8 +140,16 @@ class TrainConfig:
     cache_images: bool = True
     cache_scale: float = 1.25
     val_every: int = 1  # epochs
+    # Datasets to mix; empty means the one folder given on the command line (--data).
+    data: list[DataSource] = field(default_factory=list)
+    # Steps per epoch when mixing (null: one pass over all training images, in expectation).
+    steps_per_epoch: int | None = None
 
     def validate(self) -> None:
+        for source in self.data:
+            source.validate()
+        if self.steps_per_epoch is not None and self.steps_per_epoch < 1:
+            raise ConfigError(f"steps_per_epoch must be >= 1 or null, got {self.steps_per_epoch}")
         self.model.validate()
         self.augment.validate()
         self.loss.validate()

@@ -5,8 +5,9 @@ class frequencies q_k, and an epoch-aware sampler that makes every view a functi
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -16,25 +17,42 @@ from torch.utils.data import Dataset, DistributedSampler, Sampler
 
 from labcl_ros.data.dataset import Sample, find_samples, load_sample, load_samples, make_grid_targets
 from labcl_ros.data.labels import GroundTruth
+from labcl_ros.data.psdet import (
+    CANVAS,
+    DEFAULT_VAL_DRIVES,
+    STRIP_WIDTH,
+    StripSample,
+    find_strips,
+    load_strips,
+    split_by_drive,
+    spread_per_drive,
+    strip_offset,
+    to_canvas,
+)
 from labcl_ros.structures import SHAPE_L
 from labcl_ros.training.augment import random_view
-from labcl_ros.training.config import TrainConfig
+from labcl_ros.training.config import DataSource, TrainConfig
 
 
 @dataclass
 class LoadedSample:
-    sample: Sample
+    sample: Sample | StripSample
     image_rgb: np.ndarray | None  # cached (downscaled) image, or None to read it each time
     truth: GroundTruth
-    image_size: tuple[int, int]  # (width, height) of the original file
+    image_size: tuple[int, int]  # (width, height) of the original file, or of the canvas
+    # A PSDet strip is cached as the canvas columns it covers: the band's first column in the
+    # cached canvas (the rest of the canvas is black and rebuilt on use).
+    band: int | None = None
 
 
 @dataclass
 class DataSplits:
-    train: list[LoadedSample]
-    val: list[LoadedSample]
+    train: list[LoadedSample]  # every source's images, source after source
+    val: list[LoadedSample]  # PS2.0-format validation images (PS2.0 protocol)
     skipped: list[str]  # "path: reason" of every file left out
-    val_source: str  # "testing" or "held-out training"
+    val_source: str  # where the validation images come from
+    source_sizes: list[int] = field(default_factory=list)  # training images per source, in order
+    val_strips: list[LoadedSample] = field(default_factory=list)  # PSDet validation canvases (positions)
 
 
 def _cache(image_bgr: np.ndarray, side: int | None) -> np.ndarray:
@@ -57,14 +75,75 @@ def _load(samples: list[Sample], side: int | None, keep_images: bool) -> tuple[l
     return items, skipped
 
 
+def _load_strips(samples: list[StripSample], side: int, as_band: bool) -> tuple[list[LoadedSample], list[str]]:
+    """Strips in their canvas, resized to side x side; `as_band` keeps only the covered columns
+    (a third of the memory), which `canvas_image` puts back in place."""
+    items, skipped = [], []
+    for sample in samples:
+        loaded, bad = load_strips([sample])
+        skipped += bad
+        for s, image, points in loaded:
+            canvas, truth = to_canvas(image, points, s.side)
+            cached = _cache(canvas, side)
+            band = None
+            if as_band:
+                # One column of margin each side keeps the pixels that INTER_AREA blends with black.
+                offset = strip_offset(s.side)
+                band = max(0, math.floor(offset * side / CANVAS) - 1)
+                stop = min(side, math.ceil((offset + STRIP_WIDTH) * side / CANVAS) + 1)
+                cached = np.ascontiguousarray(cached[:, band:stop])
+            items.append(LoadedSample(s, cached, truth, (CANVAS, CANVAS), band))
+    return items, skipped
+
+
+def canvas_image(item: LoadedSample, side: int) -> np.ndarray:
+    """The cached image, with a strip's band put back into its black side x side canvas."""
+    if item.band is None:
+        return item.image_rgb
+    canvas = np.zeros((side, side, 3), dtype=np.uint8)
+    canvas[:, item.band:item.band + item.image_rgb.shape[1]] = item.image_rgb
+    return canvas
+
+
 def has_testing_split(root: str | Path) -> bool:
     return (Path(root) / "testing" / "all").is_dir()
 
 
 def load_splits(root: str | Path, config: TrainConfig, with_validation: bool = True) -> DataSplits:
-    """Training images (first `max_images` by name) and validation images: the testing split, or
-    a seeded held-out share of the training images when the data has none. Without
-    `with_validation` (DDP ranks other than 0) the validation images are not loaded."""
+    """Training images (first `max_images` by name) and validation images of one PS2.0-layout
+    folder: the testing split, or a seeded held-out share of the training images when the data
+    has none. Without `with_validation` (DDP ranks other than 0) the validation images are not loaded."""
+    source = DataSource(str(root), max_images=config.max_images, max_val_images=config.max_val_images)
+    return load_sources([source], config, with_validation)
+
+
+def load_sources(sources: list[DataSource], config: TrainConfig, with_validation: bool = True) -> DataSplits:
+    """Every source's training and validation images; a source without usable training images is an error."""
+    train: list[LoadedSample] = []
+    val: list[LoadedSample] = []
+    val_strips: list[LoadedSample] = []
+    skipped: list[str] = []
+    sizes, described = [], []
+    for source in sources:
+        if source.format == "psdet":
+            part, part_val, bad = _psdet_source(source, config, with_validation)
+            val_strips += part_val
+            described.append(f"{len(part_val)} PSDet strips of {source.path}")
+        else:
+            part, part_val, bad, where = _ps2_source(source, config, with_validation)
+            val += part_val
+            described.append(f"{len(part_val)} {where} images of {source.path}")
+        skipped += bad
+        if not part:
+            raise ValueError(f"{source.path}: no usable training images ({len(bad)} skipped)")
+        train += part
+        sizes.append(len(part))
+    return DataSplits(train, val, skipped, "; ".join(described), sizes, val_strips)
+
+
+def _ps2_source(source: DataSource, config: TrainConfig, with_validation: bool
+                ) -> tuple[list[LoadedSample], list[LoadedSample], list[str], str]:
+    root = source.path
     train_index = find_samples(root, "training")
     skipped = list(train_index.skipped)
     samples = train_index.samples
@@ -78,19 +157,32 @@ def load_splits(root: str | Path, config: TrainConfig, with_validation: bool = T
         val_samples = [samples[i] for i in sorted(order[:held])]
         samples = [samples[i] for i in sorted(order[held:])]
         val_source = "held-out training"
-    if config.max_images is not None:
-        samples = samples[: config.max_images]
-    if config.max_val_images is not None:
-        val_samples = val_samples[: config.max_val_images]
+    if source.max_images is not None:
+        samples = samples[: source.max_images]
+    if source.max_val_images is not None:
+        val_samples = val_samples[: source.max_val_images]
     side = round(config.model.input_size * config.cache_scale)
     train, bad = _load(samples, side, config.cache_images)
     skipped += bad
     # Validation images are always kept, at the network's input size as the Detector feeds them.
     val, bad = _load(val_samples if with_validation else [], config.model.input_size, True)
     skipped += bad
-    if not train:
-        raise ValueError(f"{root}: no usable training images ({len(skipped)} skipped)")
-    return DataSplits(train, val, skipped, val_source)
+    return train, val, skipped, val_source
+
+
+def _psdet_source(source: DataSource, config: TrainConfig, with_validation: bool
+                  ) -> tuple[list[LoadedSample], list[LoadedSample], list[str]]:
+    """Split by drive, never by frame: whole drives are held out for validation."""
+    index = find_strips(source.path)
+    train_samples, val_samples = split_by_drive(index.samples, source.val_drives or DEFAULT_VAL_DRIVES)
+    if source.max_images is not None and len(train_samples) > source.max_images:
+        picks = np.unique(np.linspace(0, len(train_samples) - 1, source.max_images).round().astype(np.int64))
+        train_samples = [train_samples[k] for k in picks]
+    val_samples = spread_per_drive(val_samples, source.max_val_images)
+    train, bad = _load_strips(train_samples, round(config.model.input_size * config.cache_scale), as_band=True)
+    skipped = list(index.skipped) + bad
+    val, bad = _load_strips(val_samples if with_validation else [], config.model.input_size, as_band=False)
+    return train, val, skipped + bad
 
 
 def class_frequencies(samples: list[LoadedSample], grid_size: int) -> dict[str, list[float]]:
@@ -131,7 +223,7 @@ class ViewDataset(Dataset):
 
     def image(self, item: LoadedSample) -> np.ndarray:
         if item.image_rgb is not None:
-            return item.image_rgb
+            return canvas_image(item, self.side)
         image, _ = load_sample(item.sample)
         return _cache(image, self.side)
 
@@ -175,3 +267,34 @@ class EpochSampler(Sampler):
 
     def __iter__(self) -> Iterator[tuple[int, int]]:
         return iter([(self.epoch, i) for i in self.indices()[self.start:]])
+
+
+class MixedSampler(EpochSampler):
+    """Draws from several sources by weight: each draw picks a source with probability weight /
+    sum of weights, then that source's next image in a per-epoch permutation (so a source's images
+    come round evenly). Keys are (epoch, index into the concatenated sources); the whole epoch is
+    a function of (seed, epoch), so resuming mid-epoch repeats it exactly."""
+
+    def __init__(self, sizes: list[int], weights: list[float], draws: int, seed: int, rank: int = 0,
+                 world_size: int = 1) -> None:
+        super().__init__(sum(sizes), seed, rank, world_size)
+        if len(sizes) != len(weights) or not sizes or min(sizes) < 1:
+            raise ValueError(f"one positive size per weight needed, got sizes {sizes} and weights {weights}")
+        self.sizes = list(sizes)
+        self.weights = np.asarray(weights, dtype=np.float64) / float(np.sum(weights))
+        self.draws = draws
+        self.offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+
+    def indices(self) -> list[int]:
+        rng = np.random.default_rng([self.seed, self.epoch])
+        per_draw = rng.choice(len(self.sizes), size=self.draws, p=self.weights)
+        keys = np.empty(self.draws, dtype=np.int64)
+        for source, size in enumerate(self.sizes):
+            where = np.nonzero(per_draw == source)[0]
+            rounds = -(-len(where) // size)  # whole permutations needed
+            order = np.concatenate([rng.permutation(size) for _ in range(max(rounds, 1))])[: len(where)]
+            keys[where] = self.offsets[source] + order
+        # This rank's share, padded as DistributedSampler pads, so every rank steps alike.
+        per_rank = -(-self.draws // self.world_size)
+        keys = np.resize(keys, per_rank * self.world_size)
+        return keys[self.rank::self.world_size].tolist()

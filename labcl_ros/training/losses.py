@@ -1,4 +1,5 @@
-"""The LaB-CL losses (eq. 1-5 of the paper), in float32 with log-sum-exp.
+"""The LaB-CL losses (eq. 1-5 of the paper), in float32 with log-sum-exp (the fast path takes the
+contrastive similarity matmuls from bfloat16 inputs).
 
 Notation: z_i the normalised projection of anchor cell i, y_i its class, A_k the anchors of class
 k in the minibatch, M_k the memory bank of class k (empty in the shape space), c_k the prototype
@@ -37,14 +38,16 @@ def _zero(*tensors: torch.Tensor) -> torch.Tensor:
 
 def balanced_contrastive(anchors: torch.Tensor, labels: torch.Tensor, prototypes: torch.Tensor,
                          bank: torch.Tensor | None = None, bank_labels: torch.Tensor | None = None,
-                         temperature: float = 0.1, attraction: bool = False, denominator: str = "bcl"
-                         ) -> tuple[torch.Tensor, torch.Tensor]:
+                         temperature: float = 0.1, attraction: bool = False, denominator: str = "bcl",
+                         bf16: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
     """Balanced supervised contrastive loss (eq. 1, or eq. 2 with a bank) and the further
     attraction (eq. 3, zero unless `attraction`). anchors (N, D), labels (N,) in [0, K),
     prototypes (K, D) for classes 0..K-1, bank (M, D) with bank_labels (M,).
 
     Only the denominator needs the N x (N + M + K) similarities; the sums over positives are
-    taken through per-class sums and second moments of the contrast set, minus the anchor itself."""
+    taken through per-class sums and second moments of the contrast set, minus the anchor itself.
+    `bf16` computes those similarities (and their two gradient products) from bfloat16 inputs:
+    the training fast path; everything else stays float32."""
     if denominator not in DENOMINATORS:
         raise ValueError(f"denominator must be one of {DENOMINATORS}, got '{denominator}'")
     num_classes = prototypes.shape[0]
@@ -70,19 +73,18 @@ def balanced_contrastive(anchors: torch.Tensor, labels: torch.Tensor, prototypes
     block_end = torch.cumsum(class_size.long(), 0)
     block_start = block_end - class_size.long()
     n = len(z)
-    similarity = (z / temperature) @ contrast.T  # (N, N + M + K)
     log_weight = class_size.log().expand(n, num_classes)
+    self_columns = None
     if denominator == "bcl":
         # Anchor i is the r-th anchor of its class: column block_start[y_i] + r.
         rank = torch.arange(n, device=z.device) - (torch.cumsum(anchor_count, 0) - anchor_count)[labels]
-        similarity.index_put_((torch.arange(n, device=z.device), block_start[labels] + rank),
-                              z.new_tensor(float("-inf")))
+        self_columns = block_start[labels] + rank
         # Own class: 1 / (n_y - 1); n_y >= 2 because the anchor and the prototype are both in it.
         own = labels[:, None] == classes[None, :]
         log_weight = torch.where(own, (class_size - 1.0).log().expand(n, num_classes), log_weight)
-    per_class = torch.stack([torch.logsumexp(similarity[:, int(start):int(end)], dim=1)
-                             for start, end in zip(block_start, block_end)], dim=1)  # (N, K)
-    log_denominator = torch.logsumexp(per_class - log_weight, dim=1)
+    blocks_at = [(int(start), int(end)) for start, end in zip(block_start, block_end)]
+    log_denominator = _LogDenominator.apply(z / temperature, contrast, log_weight.contiguous(), blocks_at,
+                                            self_columns, bf16)
 
     class_sums = torch.stack([block.sum(0) for block in blocks])  # (K, D)
     self_similarity = (z * z).sum(1)
@@ -96,6 +98,42 @@ def balanced_contrastive(anchors: torch.Tensor, labels: torch.Tensor, prototypes
     squares = quadratic.gather(1, labels[:, None]).squeeze(1) - self_similarity ** 2
     pull = (squares - 2.0 * positive_similarity * num_positives + num_positives) / num_positives
     return contrastive, pull.mean()
+
+
+class _LogDenominator(torch.autograd.Function):
+    """log D_i = log sum_j exp(a_i.c_j - w_{i,k(j)}) over the contrast columns j, the anchor's own
+    column left out when given; class k's columns are the block [start_k, end_k).
+
+    Written as one function so the (N, N + M + K) matrix is made once, adjusted in place and, in
+    the backward pass, turned in place into the softmax that both gradients need: autograd of the
+    same expression would allocate and fill several matrices of that size."""
+
+    @staticmethod
+    def forward(ctx, a: torch.Tensor, c: torch.Tensor, log_weight: torch.Tensor, blocks: list[tuple[int, int]],
+                self_columns: torch.Tensor | None, bf16: bool) -> torch.Tensor:
+        scores = _matmul(a, c.T, bf16)
+        for k, (start, end) in enumerate(blocks):
+            scores[:, start:end] -= log_weight[:, k:k + 1]
+        if self_columns is not None:
+            scores[torch.arange(len(a), device=a.device), self_columns] = float("-inf")
+        result = torch.logsumexp(scores, dim=1)
+        ctx.save_for_backward(a, c, scores, result)
+        ctx.bf16 = bf16
+        return result
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        a, c, scores, result = ctx.saved_tensors
+        weights = scores.sub_(result[:, None]).exp_().mul_(grad[:, None])  # d log D_i / d s_ij, times grad
+        return _matmul(weights, c, ctx.bf16), _matmul(weights.T, a, ctx.bf16), None, None, None, None
+
+
+def _matmul(a: torch.Tensor, b: torch.Tensor, bf16: bool) -> torch.Tensor:
+    """a @ b in float32, or from bfloat16 inputs (fp32 accumulation on AMX and tensor cores)."""
+    if not bf16:
+        return a @ b
+    return (a.bfloat16() @ b.bfloat16()).float()
 
 
 def logit_compensated_ce(logits: torch.Tensor, labels: torch.Tensor, log_prior: torch.Tensor) -> torch.Tensor:

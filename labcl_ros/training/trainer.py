@@ -26,9 +26,17 @@ from tqdm import tqdm
 
 from labcl_ros.detector import resolve_device
 from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
-from labcl_ros.model.network import LaBCLNet
+from labcl_ros.model.network import TRAINING_ONLY_PREFIXES, LaBCLNet
 from labcl_ros.training.config import TrainConfig
-from labcl_ros.training.data import TARGET_NAMES, EpochSampler, ViewDataset, class_frequencies, load_splits
+from labcl_ros.training.data import (
+    TARGET_NAMES,
+    EpochSampler,
+    MixedSampler,
+    ViewDataset,
+    class_frequencies,
+    load_sources,
+    load_splits,
+)
 from labcl_ros.training.distributed import (
     DistContext,
     any_rank,
@@ -38,7 +46,7 @@ from labcl_ros.training.distributed import (
 )
 from labcl_ros.training.history import plot_curves, write_csv
 from labcl_ros.training.objective import LOSS_NAMES, Objective
-from labcl_ros.training.validation import selection_score, validate
+from labcl_ros.training.validation import selection_score, validate, validate_strips
 
 LAST, BEST = "last.pt", "best.pt"
 PLOT_INTERVAL_S = 60.0  # drawing the curves costs seconds: redraw at most this often, and at the end
@@ -85,11 +93,15 @@ def _step_generator(seed: int, epoch: int, step: int) -> torch.Generator:
 
 
 class Trainer:
-    def __init__(self, config: TrainConfig, data_root: str | Path, out_dir: str | Path,
+    def __init__(self, config: TrainConfig, data_root: str | Path | None, out_dir: str | Path,
                  resume: str | Path | None = None, context: DistContext | None = None,
                  progress: bool = True, init_method: str | None = None,
                  log: Callable[[str], None] | None = None,
-                 step_callback: Callable[[Trainer], None] | None = None) -> None:
+                 step_callback: Callable[[Trainer], None] | None = None,
+                 init: str | Path | None = None) -> None:
+        """`data_root`: one PS2.0-layout folder, or None for the config's `data` mixture.
+        `init`: start from a model's weights (a fresh run; training-only parts the file lacks
+        start from scratch); `resume`: continue a run exactly."""
         config.validate()
         self.config = config
         self.context = context or context_from_environment()
@@ -102,8 +114,14 @@ class Trainer:
         self.stop_requested = False
         self._last_plot = -math.inf
 
-        self.splits = load_splits(data_root, config, with_validation=self.context.is_main)
-        self.data_root = str(data_root)
+        if data_root is not None:
+            self.splits = load_splits(data_root, config, with_validation=self.context.is_main)
+            self.data_description = str(data_root)
+        elif config.data:
+            self.splits = load_sources(config.data, config, with_validation=self.context.is_main)
+            self.data_description = ", ".join(f"{s.path} ({s.format}, weight {s.weight:g})" for s in config.data)
+        else:
+            raise ValueError("no training data: give a dataset folder or list sources under 'data' in the config")
         for line in self.splits.skipped:
             self.log(f"skipped {line}")
         checkpoint = load_checkpoint(resume) if resume else None
@@ -117,11 +135,14 @@ class Trainer:
 
         torch.manual_seed(config.seed)
         self.model = LaBCLNet(config.model, config.backbone_weights).to(self.device)
+        self.init_from = str(init) if init else None
+        if init and checkpoint is None:
+            self._initialise(init)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
         self.objective = Objective(config.loss, self.frequencies, config.model.projector_out, self.device,
-                                   self.context)
+                                   self.context, bf16=config.amp)
         self.dataset = ViewDataset(self.splits.train, config, self.objective.views)
-        self.sampler = EpochSampler(len(self.dataset), config.seed, self.context.rank, self.context.world_size)
+        self.sampler = self._sampler()
         self.epoch = 0  # epochs completed
         self.step = 0  # steps completed within the current epoch
         self.global_step = 0
@@ -140,6 +161,27 @@ class Trainer:
             device_ids = [self.device.index] if self.device.type == "cuda" else None
             self.network = DistributedDataParallel(self.model, device_ids=device_ids,
                                                    find_unused_parameters=not config.loss.contrastive)
+
+    def _sampler(self) -> EpochSampler:
+        config, context = self.config, self.context
+        sizes = self.splits.source_sizes
+        if len(sizes) <= 1 and config.steps_per_epoch is None:
+            return EpochSampler(len(self.dataset), config.seed, context.rank, context.world_size)
+        weights = [source.weight for source in config.data] if len(sizes) == len(config.data) else [1.0] * len(sizes)
+        draws = (config.steps_per_epoch * config.batch_size * context.world_size if config.steps_per_epoch
+                 else sum(sizes))
+        return MixedSampler(sizes, weights, draws, config.seed, context.rank, context.world_size)
+
+    def _initialise(self, path: str | Path) -> None:
+        """Weights of another model (the shipped one included) as the starting point."""
+        source = load_checkpoint(path)
+        if source.model.config != self.config.model:
+            raise ResumeError(f"{path}: its model config {source.model.config} differs from {self.config.model}")
+        state = {name: value for name, value in source.model.state_dict().items()
+                 if source.has_training_parts or not name.startswith(TRAINING_ONLY_PREFIXES)}
+        self.model.load_state_dict(state, strict=False)
+        kept = "all parts" if source.has_training_parts else "inference parts; projectors and prototype makers fresh"
+        self.log(f"initialised from {path} ({kept})")
 
     @staticmethod
     def _device(requested: str) -> torch.device:
@@ -175,7 +217,8 @@ class Trainer:
             "train_config": self.config.to_dict(),
             "epochs_completed": self.epoch,
             "validation": self.history[-1] if self.history else None,
-            "data": self.data_root,
+            "data": self.data_description,
+            "init": self.init_from,
             "train_images": len(self.splits.train),
             "val_images": len(self.splits.val),
             "val_source": self.splits.val_source,
@@ -205,8 +248,8 @@ class Trainer:
     def fit(self) -> str:
         """Train to the configured epochs; 'finished', or 'interrupted' after Ctrl-C (checkpoint written)."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        self.log(f"training on {len(self.splits.train)} images, validating on {len(self.splits.val)} "
-                 f"({self.splits.val_source}); device {self.device}, world size {self.context.world_size}; "
+        self.log(f"training on {len(self.splits.train)} images ({self.data_description}), validating on "
+                 f"{self.splits.val_source}; device {self.device}, world size {self.context.world_size}; "
                  f"q_id {self.frequencies['id'][1]:.5f}, q_L {self.frequencies['shape'][1]:.4f}")
         previous = self._install_signal_handlers()
         try:
@@ -225,7 +268,7 @@ class Trainer:
                     return "interrupted"
         finally:
             self._restore_signal_handlers(previous)
-        best = (f"best validation score (slot F1, or junction F1 without slots) {self.best_score:.3f} in "
+        best = (f"best validation score (mean F1 of the validation sets) {self.best_score:.3f} in "
                 f"{self.out_dir / BEST}" if self.best_score >= 0 else "no validation images")
         self.log(f"finished {self.config.epochs} epochs: {best}; {self.out_dir / LAST}, "
                  f"{self.out_dir / 'log.csv'}, {self.out_dir / 'curves.png'}")
@@ -273,8 +316,7 @@ class Trainer:
             return tensor.transpose(0, 1).reshape(views * b, *tensor.shape[2:]).to(self.device, non_blocking=True)
 
         targets = {key: view_major(batch[key]) for key in TARGET_NAMES}
-        amp = self.config.amp and self.device.type == "cuda"
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=amp):
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.config.amp):
             out = self.network(view_major(images), contrastive=self.config.loss.contrastive)
         result = self.objective(out, targets, b, _step_generator(self.config.seed, epoch, self.step))
         self.optimizer.zero_grad(set_to_none=True)
@@ -289,8 +331,12 @@ class Trainer:
         row.update({name: self.sums[name] / count for name in ("loss", *LOSS_NAMES) if name in self.sums})
         validate_now = (epoch + 1) % self.config.val_every == 0 or epoch + 1 == self.config.epochs
         improved = False
-        if self.context.is_main and validate_now and self.splits.val:
-            metrics = validate(self.model, self.splits.val, self.device, self.config.batch_size)
+        if self.context.is_main and validate_now and (self.splits.val or self.splits.val_strips):
+            metrics: dict[str, Any] = {}
+            if self.splits.val:
+                metrics.update(validate(self.model, self.splits.val, self.device, self.config.batch_size))
+            if self.splits.val_strips:
+                metrics.update(validate_strips(self.model, self.splits.val_strips, self.device, self.config.batch_size))
             row.update(metrics)
             score = selection_score(metrics)
             improved = score > self.best_score
@@ -318,10 +364,13 @@ class Trainer:
         def fmt(value: Any) -> str:
             return "n/a" if value is None else f"{value:.3f}"
 
-        return (f"epoch {row['epoch']}: loss {row.get('loss', float('nan')):.4f}"
-                f" | junctions P {fmt(row['junction_precision'])} R {fmt(row['junction_recall'])}"
-                f" | slots P {fmt(row['slot_precision'])} R {fmt(row['slot_recall'])}"
-                f" | {row['seconds']:.0f} s")
+        parts = [f"epoch {row['epoch']}: loss {row.get('loss', float('nan')):.4f}"]
+        if "junction_precision" in row:
+            parts.append(f"junctions P {fmt(row['junction_precision'])} R {fmt(row['junction_recall'])}")
+            parts.append(f"slots P {fmt(row['slot_precision'])} R {fmt(row['slot_recall'])}")
+        if "strip_precision" in row:
+            parts.append(f"PSDet positions P {fmt(row['strip_precision'])} R {fmt(row['strip_recall'])}")
+        return " | ".join(parts + [f"{row['seconds']:.0f} s"])
 
     # -- Ctrl-C -----------------------------------------------------------------------------
 
