@@ -68,7 +68,7 @@ def test_baseline_trains_one_view_without_contrastive_losses(make_config, synthe
     trainer = Trainer(config, synthetic_data, tmp_path, progress=False, log=quiet)
     assert trainer.dataset.views == 1
     # No testing split: a seeded tenth of the training images (at least one) is held out.
-    assert trainer.splits.val_source == "held-out training"
+    assert "held-out training" in trainer.splits.val_source
     assert (len(trainer.splits.train), len(trainer.splits.val)) == (5, 1)
     held_out = trainer.splits.val[0].sample.image_path
     assert held_out not in {item.sample.image_path for item in trainer.splits.train}

@@ -1,0 +1,193 @@
+"""Mixed training data: the sampler's proportions, PSDet strips split by drive, position-only
+labels masked out of the shape and direction losses, the fast step against the fp32 step, and
+starting from another model's weights."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
+from labcl_ros.model.network import TRAINING_ONLY_PREFIXES, LaBCLNet
+from labcl_ros.training.config import DataSource
+from labcl_ros.training.data import TARGET_NAMES, MixedSampler, _load_strips, canvas_image, load_sources
+from labcl_ros.training.trainer import ResumeError, Trainer
+
+DRIVES = ("Open/drive_a_L", "Open/drive_b_R", "Grass/drive_c_L", "Curve/drive_d_R")
+
+
+def quiet(_: str) -> None:
+    pass
+
+
+@pytest.fixture(scope="module")
+def strips(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Four drives of three half-size strips each, a white entrance line and two labelled points."""
+    root = tmp_path_factory.mktemp("psdet")
+    for drive in DRIVES:
+        for frame in range(3):
+            image = np.full((300, 96, 3), 60, np.uint8)
+            image[:, 40:44] = 230
+            points = [(84, 120 + 40 * frame), (84, 360 + 20 * frame)]
+            for _, y in points:
+                image[y // 2 - 2:y // 2 + 2, :42] = 230
+            folder = root / drive
+            folder.mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(folder / f"{frame:06d}.jpg"), image)
+            xml = folder.parent / f"{folder.name}_xml"
+            xml.mkdir(exist_ok=True)
+            objects = "".join(f"<object><name>0{k} key_point</name><deleted>0</deleted><polygon><pt><x>{x}</x>"
+                              f"<y>{y}</y></pt></polygon></object>" for k, (x, y) in enumerate(points))
+            (xml / f"{frame:06d}.xml").write_text(f"<annotation>{objects}</annotation>")
+    return root
+
+
+def mixed_config(make_config, synthetic_data: Path, strips: Path, **changes):
+    data = [DataSource(str(synthetic_data), "ps2", 1.0),
+            DataSource(str(strips), "psdet", 3.0, val_drives=["Grass/drive_c_L", "Curve/drive_d_R"])]
+    return make_config(data=data, steps_per_epoch=2, max_val_images=None, **changes)
+
+
+def test_the_sampler_draws_sources_by_weight_and_each_source_evenly() -> None:
+    sampler = MixedSampler([10, 1000], [1.0, 3.0], draws=8000, seed=5)
+    keys = np.array(sampler.indices())
+    small = keys < 10
+    assert abs(small.mean() - 0.25) < 0.02  # 1 : 3
+    counts = np.bincount(keys[small], minlength=10)
+    assert counts.max() - counts.min() <= 1  # whole permutations, so every image comes round alike
+    assert sampler.indices() == keys.tolist()  # a function of (seed, epoch)
+    sampler.set_epoch(1)
+    assert sampler.indices() != keys.tolist()
+
+
+def test_the_sampler_splits_one_epoch_between_ranks() -> None:
+    ranks = [MixedSampler([7, 20], [1.0, 1.0], draws=101, seed=2, rank=r, world_size=3) for r in range(3)]
+    shares = [r.indices() for r in ranks]
+    assert {len(share) for share in shares} == {34}  # padded to a multiple of the world size
+    whole = MixedSampler([7, 20], [1.0, 1.0], draws=101, seed=2).indices()
+    interleaved = [key for triple in zip(*shares) for key in triple]
+    assert interleaved[:101] == whole
+
+
+def test_psdet_sources_split_by_drive_and_carry_position_only_labels(make_config, synthetic_data: Path,
+                                                                    strips: Path) -> None:
+    config = mixed_config(make_config, synthetic_data, strips)
+    splits = load_sources(config.data, config)
+    psdet_train = splits.train[splits.source_sizes[0]:]
+    train_drives = {item.sample.drive for item in psdet_train}
+    val_drives = {item.sample.drive for item in splits.val_strips}
+    assert train_drives == {"Open/drive_a_L", "Open/drive_b_R"}
+    assert val_drives == {"Grass/drive_c_L", "Curve/drive_d_R"}
+    assert not train_drives & val_drives
+    truth = psdet_train[0].truth.junctions
+    assert np.all(truth.shape == -1) and np.all(np.isnan(truth.direction))
+    # A strip cached as its band of columns is put back into exactly the canvas cached whole.
+    side = round(config.model.input_size * config.cache_scale)
+    (band,), _ = _load_strips([psdet_train[0].sample], side, as_band=True)
+    (whole,), _ = _load_strips([psdet_train[0].sample], side, as_band=False)
+    assert band.image_rgb.shape[1] < side / 2
+    assert np.array_equal(canvas_image(band, side), whole.image_rgb)
+
+
+def _batch(trainer: Trainer) -> dict[str, torch.Tensor]:
+    items = [trainer.dataset[(0, i)] for i in range(len(trainer.dataset))]
+    return {key: torch.stack([item[key] for item in items]) for key in items[0]}
+
+
+def _view_major(batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor], int]:
+    b, views = batch["images"].shape[:2]
+
+    def flat(t: torch.Tensor) -> torch.Tensor:
+        return t.transpose(0, 1).reshape(views * b, *t.shape[2:])
+
+    return flat(batch["images"]), {key: flat(batch[key]) for key in TARGET_NAMES}, b
+
+
+def test_cells_without_shape_or_direction_labels_give_those_losses_no_gradient(make_config, synthetic_data: Path,
+                                                                               strips: Path, tmp_path: Path) -> None:
+    trainer = Trainer(mixed_config(make_config, synthetic_data, strips), None, tmp_path, progress=False, log=quiet)
+    images, targets, b = _view_major(_batch(trainer))
+    out = trainer.model(images, contrastive=True)
+    leaves = {name: out[name].detach().requires_grad_() for name in ("sh_logits", "direction", "offset", "z_sh")}
+    out.update(leaves)
+    junction = targets["junction"] > 0
+    unlabelled = junction & (targets["shape_known"] == 0)
+    labelled = junction & (targets["shape_known"] > 0)
+    assert unlabelled.any() and labelled.any()  # the batch mixes strips and scenes
+    assert torch.equal(unlabelled, junction & (targets["direction_known"] == 0))
+    objective = trainer.objective
+    losses = {**objective.detection(out, targets, b), **objective.contrastive(out, targets, b, None)}
+    grads = torch.autograd.grad([losses["lc_sh"], losses["reg"], losses["cl_sh"]],
+                                [leaves["sh_logits"], leaves["direction"], leaves["z_sh"], leaves["offset"]],
+                                allow_unused=True)
+    sh, direction, z_sh, offset = (g.permute(0, 2, 3, 1).abs().sum(-1) for g in grads)
+    detection_rows = torch.arange(len(images)) < b
+    for grad, rows in ((sh, detection_rows), (direction, detection_rows), (z_sh, ~detection_rows)):
+        assert torch.all(grad[unlabelled & rows[:, None, None]] == 0)
+        assert torch.any(grad[labelled & rows[:, None, None]] > 0)
+    # Positions are labelled everywhere, so the offset learns from strips too.
+    assert torch.all(offset[unlabelled & detection_rows[:, None, None]] > 0)
+
+
+def test_the_fast_step_matches_the_fp32_step_on_one_batch(make_config, synthetic_data: Path, tmp_path: Path) -> None:
+    """bf16 autocast and bf16 similarity inputs against fp32 on a freshly initialised network: the
+    loss within 2 % and each part within 5 %; the whole gradient at cosine >= 0.94 and within 10 %
+    in norm (measured here: 0.968 and -4.6 %). bf16 keeps 8 bits of mantissa, and a fresh network's
+    batch norms amplify the rounding; it stays far below the minibatch noise of SGD, and the short
+    run of `labcl_bench --train` shows the loss curves of both paths agree."""
+    results = []
+    for amp in (False, True):
+        trainer = Trainer(make_config(amp=amp), synthetic_data, tmp_path / str(amp), progress=False, log=quiet)
+        images, targets, b = _view_major(_batch(trainer))
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
+            out = trainer.model(images, contrastive=True)
+        result = trainer.objective(out, targets, b, torch.Generator().manual_seed(0))
+        trainer.optimizer.zero_grad()
+        result.total.backward()
+        grad = torch.cat([p.grad.flatten() for p in trainer.model.parameters() if p.grad is not None])
+        results.append((float(result.total), result.parts, grad))
+    (loss32, parts32, grad32), (loss16, parts16, grad16) = results
+    assert loss16 == pytest.approx(loss32, rel=0.02)
+    for name, value in parts32.items():
+        assert parts16[name] == pytest.approx(value, rel=0.05, abs=1e-3), name
+    assert torch.nn.functional.cosine_similarity(grad16, grad32, dim=0) >= 0.94
+    assert grad16.norm() == pytest.approx(float(grad32.norm()), rel=0.1)
+
+
+def test_init_starts_from_a_models_weights_with_fresh_training_parts(make_config, synthetic_data: Path,
+                                                                     tmp_path: Path) -> None:
+    config = make_config()
+    source = LaBCLNet(config.model)
+    with torch.no_grad():
+        for parameter in source.parameters():
+            parameter.add_(1.0)
+    shipped = save_checkpoint(tmp_path / "shipped.pt", source, {}, inference_only=True, half=True)
+    fresh = Trainer(config, synthetic_data, tmp_path / "fresh", progress=False, log=quiet)
+    tuned = Trainer(config, synthetic_data, tmp_path / "tuned", progress=False, log=quiet, init=shipped)
+    expected = load_checkpoint(shipped).model.state_dict()
+    for name, value in tuned.model.state_dict().items():
+        if name.startswith(TRAINING_ONLY_PREFIXES):
+            assert torch.equal(value, fresh.model.state_dict()[name]), name
+        else:
+            assert torch.equal(value, expected[name]), name
+    assert tuned.metadata()["init"] == str(shipped)
+    assert tuned.epoch == 0 and tuned.global_step == 0  # a new run, not a resume
+    other = make_config(model=dataclasses.replace(config.model, feature_channels=16))
+    with pytest.raises(ResumeError, match="differs"):
+        Trainer(other, synthetic_data, tmp_path / "other", progress=False, log=quiet, init=shipped)
+
+
+def test_a_mixed_run_trains_and_validates_both_kinds(make_config, synthetic_data: Path, strips: Path,
+                                                     tmp_path: Path) -> None:
+    trainer = Trainer(mixed_config(make_config, synthetic_data, strips, epochs=1), None, tmp_path,
+                      progress=False, log=quiet)
+    assert trainer.fit() == "finished"
+    row = trainer.history[-1]
+    assert row["strip_images"] == 6 and row["val_images"] >= 1
+    assert 0.0 <= row["strip_f1"] <= 1.0
+    assert trainer.global_step == 2
