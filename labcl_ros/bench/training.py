@@ -1,8 +1,10 @@
-"""Training-step throughput: the fast path (bf16 autocast of the network) against the fp32 step.
+"""Training-step throughput: the fast path (`amp`: bf16 autocast of the network, bf16 inputs to
+the contrastive similarities) against the fp32 step, and their loss curves side by side.
 
 Both paths run the trainer's own step (a batch from the trainer's data loader, the network, the
-full LaB-CL objective, backward, Adam) on the same synthetic scenes, alternately, so a machine
-that is busy with other work slows both alike and the ratio stays meaningful.
+full LaB-CL objective, backward, Adam) from the same initial weights on the same batches,
+alternately, so a machine that is busy with other work slows both alike and the ratio stays
+meaningful, and the two loss curves can be compared step by step.
 """
 
 from __future__ import annotations
@@ -13,7 +15,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 from torch.utils.data import DataLoader
 
 from labcl_ros.data.synth.generate import generate_dataset
@@ -24,12 +25,15 @@ from labcl_ros.training.trainer import Trainer
 @dataclasses.dataclass
 class StepTiming:
     reference_s: list[float]  # fp32 steps
-    fast_s: list[float]  # bf16 autocast steps
+    fast_s: list[float]  # fast-path steps
+    reference_loss: list[float]  # total loss of every step, warm-up included
+    fast_loss: list[float]
     batch_size: int
     views: int
 
-    def summary(self) -> dict[str, float]:
+    def summary(self) -> dict[str, float | int | list[float]]:
         reference, fast = float(np.median(self.reference_s)), float(np.median(self.fast_s))
+        ref_loss, fast_loss = np.array(self.reference_loss), np.array(self.fast_loss)
         return {
             "batch_size": self.batch_size,
             "views": self.views,
@@ -38,6 +42,13 @@ class StepTiming:
             "reference_images_per_s": self.batch_size / reference,
             "images_per_s": self.batch_size / fast,
             "speedup": reference / fast,
+            "steps": len(ref_loss),
+            "loss_first": [float(ref_loss[0]), float(fast_loss[0])],
+            "loss_last": [float(ref_loss[-1]), float(fast_loss[-1])],
+            # Mean of |fast - fp32| / fp32 over the steps: how closely the two curves agree.
+            "loss_mean_relative_difference": float(np.mean(np.abs(fast_loss - ref_loss) / np.abs(ref_loss))),
+            "reference_loss": ref_loss.round(5).tolist(),
+            "fast_loss": fast_loss.round(5).tolist(),
         }
 
 
@@ -57,7 +68,7 @@ def _batches(trainer: Trainer):
 
 
 def time_training_steps(config: TrainConfig, steps: int = 20, warmup: int = 3, images: int = 32) -> StepTiming:
-    """Median-ready step times of both paths on `images` synthetic scenes (generated in a temp dir)."""
+    """Step times and losses of both paths on `images` synthetic scenes (generated in a temp dir)."""
     with tempfile.TemporaryDirectory(prefix="labcl_bench_train_") as tmp:
         data = Path(tmp) / "data"
         generate_dataset(data, images + 2, seed=11, test_fraction=0.0, progress=False)
@@ -65,16 +76,14 @@ def time_training_steps(config: TrainConfig, steps: int = 20, warmup: int = 3, i
         fast = _trainer(config, data, Path(tmp) / "bf16", amp=True)
         feeds = {id(reference): _batches(reference), id(fast): _batches(fast)}
         times: dict[int, list[float]] = {id(reference): [], id(fast): []}
+        losses: dict[int, list[float]] = {id(reference): [], id(fast): []}
         for step in range(warmup + steps):
             for trainer in (reference, fast):
                 start = time.perf_counter()
-                trainer._train_step(next(feeds[id(trainer)]), 0)
+                _, loss = trainer._train_step(next(feeds[id(trainer)]), 0)
+                trainer.step += 1
                 if step >= warmup:
                     times[id(trainer)].append(time.perf_counter() - start)
-    return StepTiming(times[id(reference)], times[id(fast)], config.batch_size, reference.objective.views)
-
-
-def bf16_available() -> bool:
-    """Whether this CPU runs bfloat16 matmuls natively (AMX or AVX-512 BF16), as oneDNN reports it."""
-    return bool(getattr(torch.backends.mkldnn, "is_available", lambda: False)()) and \
-        torch.ops.mkldnn._is_mkldnn_bf16_supported()
+                losses[id(trainer)].append(loss)
+    return StepTiming(times[id(reference)], times[id(fast)], losses[id(reference)], losses[id(fast)],
+                      config.batch_size, reference.objective.views)

@@ -52,7 +52,9 @@ LOG = logging.getLogger(__name__)
 RULE_JUNCTION_COUNTS = (2, 5, 10, 20)
 # LaB-CL's reported inference time for ResNet-50 at 512 px on an RTX 4090 (the paper's table).
 PAPER_RESNET50_512_MS = 9.16
-ISSUE_TARGETS = {"node_fps": 30.0, "forward_vs_matmul_bound": 1.3, "node_added_median_ms": 2.0}
+ISSUE_TARGETS = {"node_fps": 30.0, "forward_vs_matmul_bound": 1.3, "node_added_median_ms": 2.0,
+                 "train_speedup": 2.5}
+DEFAULT_TRAIN_CONFIG = "config/train_cpu.yaml"
 
 
 class BenchError(RuntimeError):
@@ -384,6 +386,41 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return report
 
 
+def run_train(args: argparse.Namespace) -> dict[str, Any]:
+    from labcl_ros.bench.training import time_training_steps
+    from labcl_ros.training.config import load_train_config
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    config_path = Path(args.train_config)
+    if not config_path.is_file():
+        raise BenchError(f"{config_path}: training config not found (run from the repository root, "
+                         "or pass --train-config)")
+    timing = time_training_steps(load_train_config(config_path), steps=args.train_steps,
+                                 warmup=min(args.warmup, 3))
+    return {
+        "preliminary": "timings on a shared machine; rerun on a quiet one for final figures",
+        "machine": {"cpu": cpu_name(), "threads": torch.get_num_threads(), "cpu_bf16": cpu_supports_bf16()},
+        "train": {"config": str(config_path), **timing.summary(), "target_speedup": ISSUE_TARGETS["train_speedup"]},
+    }
+
+
+def format_train(report: dict[str, Any]) -> str:
+    train, machine = report["train"], report["machine"]
+    return "\n".join([
+        f"{PROG} --train ({report['preliminary']})",
+        f"machine   {machine['cpu']}, {machine['threads']} threads, bf16 on the CPU: {machine['cpu_bf16']}",
+        f"config    {train['config']}: batch {train['batch_size']} x {train['views']} views, {train['steps']} steps",
+        f"fp32 step        {train['reference_step_ms']:8.1f} ms median "
+        f"{train['reference_images_per_s']:6.2f} images/s",
+        f"fast step (amp)  {train['fast_step_ms']:8.1f} ms median {train['images_per_s']:6.2f} images/s",
+        f"speedup          {train['speedup']:.2f}x (target {train['target_speedup']}x)",
+        f"loss, fp32 / fast: first step {train['loss_first'][0]:.4f} / {train['loss_first'][1]:.4f}, "
+        f"last {train['loss_last'][0]:.4f} / {train['loss_last'][1]:.4f}, "
+        f"mean relative difference {train['loss_mean_relative_difference']:.4f}",
+    ])
+
+
 def format_report(report: dict[str, Any]) -> str:
     model, machine, stages = report["model"], report["machine"], report["stages_ms"]
     lines = [
@@ -502,6 +539,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="also measure end to end through the real labcl_node process over DDS on this host")
     parser.add_argument("--node-rate", type=float, default=30.0,
                         help="frame rate of the open-loop part of --node (default 30 Hz, the issue's target)")
+    parser.add_argument("--train", action="store_true",
+                        help="instead: the training step, fast path (amp) against fp32, with both loss curves")
+    parser.add_argument("--train-config", default=DEFAULT_TRAIN_CONFIG,
+                        help=f"training config for --train (default {DEFAULT_TRAIN_CONFIG}; its batch and views)")
+    parser.add_argument("--train-steps", type=_positive, default=20,
+                        help="timed steps per path for --train (default 20, after --warmup of at most 3)")
     parser.add_argument("--json", help="write the figures to this JSON file")
     return parser
 
@@ -519,12 +562,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.backend != "torch" and (args.precision != "fp32" or args.no_fuse_bn or args.no_channels_last):
         parser.error("--precision, --no-fuse-bn and --no-channels-last apply to the torch backend only")
     try:
-        report = run(args)
+        report = run_train(args) if args.train else run(args)
     except (BenchError, ConfigError, CheckpointError, DeviceError, BackendUnavailableError, ValueError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     report["command"] = " ".join([PROG, *(sys.argv[1:] if argv is None else argv)])
-    print(format_report(report))
+    print(format_train(report) if args.train else format_report(report))
     if args.json:
         try:
             Path(args.json).write_text(json.dumps(report, indent=2, default=_json_default) + "\n")

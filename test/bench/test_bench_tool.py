@@ -67,3 +67,33 @@ def test_conflicting_options_are_refused(tiny_checkpoint):
         bench.main(["--model", str(tiny_checkpoint), "--backbone", "light"])
     with pytest.raises(SystemExit):
         bench.main(["--backend", "onnx", "--precision", "bf16"])
+
+
+TINY_TRAIN_CONFIG = """\
+model: {backbone: light, input_size: 128, output_stride: 16, feature_channels: 32, projector_hidden: 64,
+        projector_out: 32, prototype_hidden: 64}
+batch_size: 2
+device: cpu
+loss: {bank_size: 32}
+"""
+
+
+def test_bench_train_times_both_paths_and_records_their_loss_curves(tmp_path, capsys):
+    config = tmp_path / "tiny.yaml"
+    config.write_text(TINY_TRAIN_CONFIG)
+    out = tmp_path / "train.json"
+    assert bench.main(["--train", "--train-config", str(config), "--train-steps", "3", "--warmup", "1",
+                       "--threads", "1", "--json", str(out)]) == 0
+    train = json.loads(out.read_text())["train"]
+    assert train["batch_size"] == 2 and train["views"] == 3 and train["steps"] == 4
+    assert train["speedup"] == pytest.approx(train["reference_step_ms"] / train["fast_step_ms"])
+    assert train["images_per_s"] == pytest.approx(2 / train["fast_step_ms"] * 1e3)
+    assert len(train["reference_loss"]) == len(train["fast_loss"]) == 4
+    # Same weights, same first batch: the two paths start from the same loss, up to bf16 rounding.
+    assert train["fast_loss"][0] == pytest.approx(train["reference_loss"][0], rel=0.05)
+    assert "speedup" in capsys.readouterr().out
+
+
+def test_bench_train_names_a_missing_config(tmp_path, capsys):
+    assert bench.main(["--train", "--train-config", str(tmp_path / "none.yaml")]) == 2
+    assert "training config not found" in capsys.readouterr().err
