@@ -23,6 +23,7 @@ from labcl_ros.detector import Detector
 from labcl_ros.imaging import decode_raw, encode_raw
 from labcl_ros.model.network import PRED_COS, PRED_SCORE, PRED_SHAPE, PRED_SIN, PRED_X, PRED_Y
 from labcl_ros.slots import infer_slots
+from labcl_ros.slots.rules import slot_path
 from labcl_ros.structures import SHAPE_L, SHAPE_T, Junctions
 
 
@@ -162,6 +163,27 @@ def compare_rules(counts: Sequence[int], grid: int, runs: int, warmup: int, seed
         row.update(_versus("slots", partial(infer_slots, decoded, slot_config),
                            partial(infer_slots_reference, decoded, slot_config), runs, warmup))
         rows.append(row)
+    return rows
+
+
+def compare_slot_rules(counts: Sequence[int], runs: int, warmup: int, seed: int = 0,
+                       config: SlotConfig | None = None) -> list[dict[str, Any]]:
+    """`infer_slots` against the per-pair reference on slot rows of each junction count (PS2.0's
+    counts are 1 to 5, 2 at the median); checks on the way that both give the same slots."""
+    rng = np.random.default_rng(seed)
+    config = config or SlotConfig()
+    rows = []
+    for count in counts:
+        junctions = slot_row_junctions(count, rng)
+        slots, reference = infer_slots(junctions, config), infer_slots_reference(junctions, config)
+        if not (np.array_equal(slots.pairs, reference.pairs) and np.array_equal(slots.kind, reference.kind)
+                and np.allclose(slots.polygon, reference.polygon, rtol=0.0, atol=1e-12)):
+            raise AssertionError(f"infer_slots and the reference disagree on {count} junctions")
+        fast = time_call(partial(infer_slots, junctions, config), runs, warmup)
+        slow = time_call(partial(infer_slots_reference, junctions, config), runs, warmup)
+        rows.append({"junctions": count, "slots": len(slots), "path": slot_path(count),
+                     "vectorised_ms": fast.median_ms, "reference_ms": slow.median_ms,
+                     "speedup": slow.median_ms / fast.median_ms})
     return rows
 
 

@@ -39,7 +39,15 @@ import torch
 from labcl_ros.backends import BACKENDS, PRECISIONS, BackendUnavailableError, OnnxBackend, TorchBackend, TorchOptions
 from labcl_ros.bench.flops import count_cost
 from labcl_ros.bench.hardware import cpu_name, cpu_supports_bf16, matmul_rate, peak_resident_mb
-from labcl_ros.bench.stages import RawImage, Timing, batch_throughput, compare_rules, detector_stages, time_call
+from labcl_ros.bench.stages import (
+    RawImage,
+    Timing,
+    batch_throughput,
+    compare_rules,
+    compare_slot_rules,
+    detector_stages,
+    time_call,
+)
 from labcl_ros.config import ConfigError, from_dict, load_yaml
 from labcl_ros.data.synth import render_scene
 from labcl_ros.detector import Detector, DeviceError, default_model_path
@@ -50,6 +58,8 @@ from labcl_ros.model.network import InferenceNet, LaBCLNet, ModelConfig
 PROG = "labcl_bench"
 LOG = logging.getLogger(__name__)
 RULE_JUNCTION_COUNTS = (2, 5, 10, 20)
+# The slot rules alone at every count up to 30 (a PS2.0 image has 1 to 5 junctions, 2 at the median).
+SLOT_RULE_COUNTS = tuple(range(1, 31))
 # LaB-CL's reported inference time for ResNet-50 at 512 px on an RTX 4090 (the paper's table).
 PAPER_RESNET50_512_MS = 9.16
 ISSUE_TARGETS = {"node_fps": 30.0, "forward_vs_matmul_bound": 1.3, "node_added_median_ms": 2.0,
@@ -336,6 +346,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if args.backend == "torch" and low_precision is not None:
             matmul = matmul_rate(device=detector.device, dtype=low_precision)
         rules = compare_rules(RULE_JUNCTION_COUNTS, config.grid_size, args.runs, args.warmup)
+        slot_rules = compare_slot_rules(SLOT_RULE_COUNTS, args.runs, args.warmup)
         ablation_rows = ablation(detector, network, image, args.runs, args.warmup) if args.ablation else None
         node = (node_latency(choice, image, args.encoding, args.backend, args.runs, args.warmup, args.node_rate,
                              threads) if args.node else None)
@@ -376,6 +387,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "target": ISSUE_TARGETS["forward_vs_matmul_bound"],
         },
         "rules_vs_reference": rules,
+        "slot_rules": slot_rules,
         "ablation": ablation_rows,
         "node": node if node is not None else "not run (pass --node)",
         # ru_maxrss only grows: the first figure is the model and detection at batch 1 alone.
@@ -462,6 +474,11 @@ def format_report(report: dict[str, Any]) -> str:
                      f"decode {row['decode_vectorised_ms']:.3f} vs {row['decode_reference_ms']:.3f} "
                      f"({row['decode_speedup']:.1f}x), slots {row['slots_vectorised_ms']:.3f} vs "
                      f"{row['slots_reference_ms']:.3f} ({row['slots_speedup']:.1f}x)")
+    lines += ["", "slot rules alone (infer_slots against the reference, median ms; 'slower' where it loses):"]
+    for row in report["slot_rules"]:
+        verdict = "" if row["speedup"] >= 1.0 else "  slower"
+        lines.append(f"  {row['junctions']:2d} junctions, {row['slots']:2d} slots, {row['path']:19s} "
+                     f"{row['vectorised_ms']:.4f} vs {row['reference_ms']:.4f} ({row['speedup']:.2f}x){verdict}")
     if report["ablation"]:
         lines += ["", f"{'forward ablation':50s} {'median ms':>10s} {'p95 ms':>10s} {'min ms':>10s} "
                       f"{'max |diff|':>11s}"]

@@ -18,7 +18,7 @@ def test_bench_writes_every_figure_to_json(tiny_checkpoint, tmp_path, capsys):
     assert code == 0
     report = json.loads(out.read_text())
     for key in ("preliminary", "command", "model", "backend", "machine", "image", "stages_ms", "message_building_ms",
-                "fps", "forward_vs_matmul_bound", "rules_vs_reference", "node", "peak_resident_mb"):
+                "fps", "forward_vs_matmul_bound", "rules_vs_reference", "slot_rules", "node", "peak_resident_mb"):
         assert key in report, key
     assert set(report["stages_ms"]) == {"image_conversion", "preprocess", "forward", "decode", "slots", "detect"}
     assert report["stages_ms"]["forward"]["runs"] == 3
@@ -27,6 +27,8 @@ def test_bench_writes_every_figure_to_json(tiny_checkpoint, tmp_path, capsys):
     assert report["machine"]["threads"] == 1 and report["machine"]["matmul_gflops_fp32"] > 0
     assert set(report["fps"]["by_batch"]) == {"1", "2"} and report["fps"]["best_batch"] in (1, 2)
     assert [row["junctions"] for row in report["rules_vs_reference"]] == list(bench.RULE_JUNCTION_COUNTS)
+    assert [row["junctions"] for row in report["slot_rules"]] == list(range(1, 31))
+    assert {"vectorised_ms", "reference_ms", "speedup", "path"} <= set(report["slot_rules"][0])
     assert report["backend"]["name"] == "torch" and report["backend"]["channels_last"] is True
     assert report["command"].startswith("labcl_bench --model")
     assert "forward vs matmul" in capsys.readouterr().out

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -12,7 +13,7 @@ from labcl_ros.bench.reference_rules import decode_junctions_reference, infer_sl
 from labcl_ros.bench.stages import prediction_map, slot_row_junctions
 from labcl_ros.config import DecodeConfig, SlotConfig
 from labcl_ros.decoding import decode_junctions
-from labcl_ros.slots.rules import infer_slots
+from labcl_ros.slots.rules import infer_slots, infer_slots_vectorised
 from labcl_ros.structures import Junctions
 
 unit = st.floats(0.0, 1.0, allow_nan=False)
@@ -44,12 +45,54 @@ def test_random_junction_sets_give_identical_slots(points):
     _assert_same_slots(infer_slots(junctions, SlotConfig(), 10.0), infer_slots_reference(junctions, SlotConfig(), 10.0))
 
 
+@st.composite
+def slot_configs(draw) -> SlotConfig:
+    """Any valid SlotConfig: overlapping length ranges, zero minimum lengths, negative third-point
+    dots and separator tolerances beyond 90 degrees reach the rules' rarer branches."""
+    lengths = st.floats(0.0, 0.6)
+    perpendicular, parallel = sorted(draw(st.tuples(lengths, lengths))), sorted(draw(st.tuples(lengths, lengths)))
+    return SlotConfig(
+        perpendicular_min_sq=perpendicular[0], perpendicular_max_sq=perpendicular[1],
+        parallel_min_sq=parallel[0], parallel_max_sq=parallel[1], third_point_dot=draw(st.floats(-1.0, 1.0)),
+        bridge_angle=draw(st.floats(0.0, math.pi)), separator_angle=draw(st.floats(0.0, math.pi)),
+        slanted_angle=draw(st.floats(0.0, math.pi / 2)), depth_perpendicular_m=draw(st.floats(0.0, 50.0)),
+        depth_parallel_m=draw(st.floats(0.0, 50.0)), depth_slanted_m=draw(st.floats(0.0, 50.0)))
+
+
+# Coordinates from a few values as well, so that junctions coincide or share a row or column.
+coarse = st.one_of(unit, st.sampled_from([0.0, 0.25, 0.5, 0.75, 1.0]))
+coarse_junction = st.tuples(coarse, coarse, axis_angle, st.integers(-1, 1), st.floats(0.5, 1.0))
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # no division by a zero length on the way
+@settings(max_examples=300, deadline=None)
+@given(st.lists(coarse_junction, min_size=2, max_size=12), slot_configs())
+def test_any_config_gives_identical_slots_on_both_paths(points, config):
+    """`infer_slots` (two junctions in scalars, more vectorised), the vectorised path at every
+    count and the reference agree for any valid configuration."""
+    junctions = _junctions(points)
+    expected = infer_slots_reference(junctions, config, 10.0)
+    _assert_same_slots(infer_slots(junctions, config, 10.0), expected)
+    _assert_same_slots(infer_slots_vectorised(junctions, config, 10.0), expected)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(junction, min_size=2, max_size=2))
+def test_two_junctions_give_identical_slots_on_both_paths(points):
+    """Two junctions, a PS2.0 image's median, take the scalar path of `infer_slots`."""
+    junctions = _junctions(points)
+    expected = infer_slots_reference(junctions, SlotConfig(), 10.0)
+    _assert_same_slots(infer_slots(junctions, SlotConfig(), 10.0), expected)
+    _assert_same_slots(infer_slots_vectorised(junctions, SlotConfig(), 10.0), expected)
+
+
 @settings(max_examples=100, deadline=None)
 @given(st.integers(2, 20), st.integers(0, 2**32 - 1))
 def test_slot_rows_give_identical_slots(count, seed):
     junctions = slot_row_junctions(count, np.random.default_rng(seed))
-    slots = infer_slots(junctions, SlotConfig())
-    _assert_same_slots(slots, infer_slots_reference(junctions, SlotConfig()))
+    expected = infer_slots_reference(junctions, SlotConfig())
+    _assert_same_slots(infer_slots(junctions, SlotConfig()), expected)
+    _assert_same_slots(infer_slots_vectorised(junctions, SlotConfig()), expected)
 
 
 def test_slot_rows_do_form_slots():

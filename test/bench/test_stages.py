@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labcl_ros.bench.stages import RawImage, Timing, batch_throughput, compare_rules, detector_stages, time_call
+from labcl_ros.bench.stages import (
+    RawImage,
+    Timing,
+    batch_throughput,
+    compare_rules,
+    compare_slot_rules,
+    detector_stages,
+    time_call,
+)
 from labcl_ros.detector import Detector
 
 
@@ -51,3 +59,12 @@ def test_compare_rules_reports_both_implementations():
         for stage in ("decode", "slots"):
             ratio = row[f"{stage}_reference_ms"] / row[f"{stage}_vectorised_ms"]
             assert row[f"{stage}_speedup"] == pytest.approx(ratio)
+
+
+def test_compare_slot_rules_reports_every_count_and_its_path():
+    rows = compare_slot_rules(range(1, 6), runs=2, warmup=0)
+    assert [row["junctions"] for row in rows] == [1, 2, 3, 4, 5]
+    assert [row["path"] for row in rows] == ["none (fewer than 2)", "scalar (one pair)"] + ["vectorised"] * 3
+    assert rows[0]["slots"] == 0 and all(row["slots"] > 0 for row in rows[1:])
+    for row in rows:
+        assert row["speedup"] == pytest.approx(row["reference_ms"] / row["vectorised_ms"])
