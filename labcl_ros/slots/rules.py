@@ -157,7 +157,7 @@ def _build_tables(n: int) -> _PairTables:
 
 
 _cached_tables = lru_cache(maxsize=None)(_build_tables)
-_CACHED_UP_TO = 32  # larger counts (about 2 MB of tables at 32) build theirs per call
+_CACHED_UP_TO = 32  # 6 MB of tables for all counts up to 32; larger counts build theirs per call
 
 
 def _pair_tables(n: int) -> _PairTables:
