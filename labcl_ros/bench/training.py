@@ -10,6 +10,7 @@ meaningful, and the two loss curves can be compared step by step.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tempfile
 import time
 from pathlib import Path
@@ -52,8 +53,12 @@ class StepTiming:
         }
 
 
-def _trainer(config: TrainConfig, data: Path, out: Path, amp: bool) -> Trainer:
-    config = dataclasses.replace(config, amp=amp, data=[], steps_per_epoch=None, max_val_images=1, device="cpu")
+def _trainer(config: TrainConfig, data: Path, out: Path, fast: bool) -> Trainer:
+    """The fast path is the config's own (with amp on); the reference is today's step: fp32,
+    augmentation in the training process."""
+    changes = {"amp": True} if fast else {"amp": False, "workers": 0}
+    config = dataclasses.replace(config, data=[], steps_per_epoch=None, max_images=None, max_val_images=1,
+                                 device="cpu", **changes)
     return Trainer(config, data, out, progress=False, log=lambda _: None)
 
 
@@ -63,17 +68,20 @@ def _batches(trainer: Trainer):
     while True:
         trainer.sampler.set_epoch(epoch)
         yield from DataLoader(trainer.dataset, batch_size=trainer.config.batch_size, sampler=trainer.sampler,
-                              num_workers=0)
+                              num_workers=trainer.config.workers)
         epoch += 1
 
 
-def time_training_steps(config: TrainConfig, steps: int = 20, warmup: int = 3, images: int = 32) -> StepTiming:
-    """Step times and losses of both paths on `images` synthetic scenes (generated in a temp dir)."""
+def time_training_steps(config: TrainConfig, steps: int = 20, warmup: int = 3) -> StepTiming:
+    """Step times and losses of both paths on synthetic scenes (generated in a temp dir), enough
+    for one epoch of all the steps, so a loader's worker starts once, in the warm-up."""
     with tempfile.TemporaryDirectory(prefix="labcl_bench_train_") as tmp:
         data = Path(tmp) / "data"
-        generate_dataset(data, images + 2, seed=11, test_fraction=0.0, progress=False)
-        reference = _trainer(config, data, Path(tmp) / "fp32", amp=False)
-        fast = _trainer(config, data, Path(tmp) / "bf16", amp=True)
+        # A tenth is held out for validation; one spare batch keeps the epoch from ending early.
+        images = math.ceil(config.batch_size * (warmup + steps + 1) / 0.9) + 1
+        generate_dataset(data, images, seed=11, test_fraction=0.0, progress=False)
+        reference = _trainer(config, data, Path(tmp) / "fp32", fast=False)
+        fast = _trainer(config, data, Path(tmp) / "fast", fast=True)
         feeds = {id(reference): _batches(reference), id(fast): _batches(fast)}
         times: dict[int, list[float]] = {id(reference): [], id(fast): []}
         losses: dict[int, list[float]] = {id(reference): [], id(fast): []}

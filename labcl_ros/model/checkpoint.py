@@ -52,7 +52,7 @@ def save_checkpoint(path: str | Path, model: LaBCLNet, metadata: dict[str, Any] 
     """Write atomically; `inference_only` drops projectors and prototype makers, `half`
     stores floating-point weights as float16 (the shipped model: a few MB)."""
     path = Path(path)
-    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}  # NCHW, as trained or not
     if inference_only:
         state = {k: v for k, v in state.items() if not k.startswith(TRAINING_ONLY_PREFIXES)}
     if half:

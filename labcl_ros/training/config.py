@@ -129,8 +129,9 @@ class TrainConfig:
     seed: int = 0
     workers: int = 0
     device: str = "auto"
-    # The fast path, on CUDA and on CPUs with AMX: bfloat16 autocast of the network, and the
-    # contrastive similarity matmuls from bfloat16 inputs; the rest of the losses stays float32.
+    # The fast path, on CUDA and on CPUs with AMX: bfloat16 autocast of the network (channels-last
+    # activations), the contrastive similarity matmuls from bfloat16 inputs; the rest of the
+    # losses stays float32.
     amp: bool = False
     max_images: int | None = None  # first N training images (sorted by name)
     max_val_images: int | None = None
