@@ -11,7 +11,7 @@ from matplotlib.figure import Figure
 from labcl_ros.training.objective import LOSS_NAMES
 
 COLUMNS = ("epoch", "lr", "loss", *LOSS_NAMES, "junction_precision", "junction_recall", "junction_f1",
-           "slot_precision", "slot_recall", "slot_f1", "seconds")
+           "slot_precision", "slot_recall", "slot_f1", "strip_precision", "strip_recall", "strip_f1", "seconds")
 
 
 def write_csv(path: Path, history: list[dict]) -> None:
@@ -32,20 +32,21 @@ def plot_curves(path: Path, history: list[dict]) -> None:
         points = [(row["epoch"], row[name]) for row in history if row.get(name) is not None]
         if points:
             losses.plot(*zip(*points), label=name)
-    # Symmetric log: the balanced contrastive losses may go below zero (see losses.py).
+    # Symmetric log: the attraction loss reaches 0, the others span decades.
     losses.set_yscale("symlog", linthresh=1e-3)
     losses.set_xlabel("epoch")
     losses.set_title("training losses (unweighted; loss = weighted total)")
     if losses.get_legend_handles_labels()[0]:
         losses.legend(fontsize=7)
     for name, style in (("junction_precision", "C0o-"), ("junction_recall", "C0s--"),
-                        ("slot_precision", "C1o-"), ("slot_recall", "C1s--")):
+                        ("slot_precision", "C1o-"), ("slot_recall", "C1s--"),
+                        ("strip_precision", "C2o-"), ("strip_recall", "C2s--")):
         points = [(row["epoch"], row[name]) for row in history if row.get(name) is not None]
         if points:
             metrics.plot(*zip(*points), style, markersize=3, label=name.replace("_", " "))
     metrics.set_ylim(0, 1.02)
     metrics.set_xlabel("epoch")
-    metrics.set_title("validation (PS2.0 protocol)")
+    metrics.set_title("validation (PS2.0 protocol; strip: PSDet positions)")
     if metrics.get_legend_handles_labels()[0]:
         metrics.legend(fontsize=7, loc="lower right")
     figure.tight_layout()
