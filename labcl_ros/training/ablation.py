@@ -1,9 +1,11 @@
 """The paper's Table 2: five trainings on the same data with the same budget, one table.
 
 Rows: the baseline (detection losses only, one view), contrastive learning (CL), CL with hard
-negatives (M_B), CL with further attraction (L_A_id), and all three. Each row trains in
-OUT/<row>/ (a finished row is reused, an interrupted one resumed), and the table reports the
-last epoch's validation precision and recall of slots and junctions.
+negatives (M_B), CL with further attraction (L_A_id), and all three. The baseline and the full
+method train once per seed of `repeat_seeds`, so their difference can be set against the spread
+between seeds. Each run trains in OUT/<row>[_seedS]/ (a finished run is reused, an interrupted
+one resumed), and the table reports the last epoch's validation: slots and junctions under the
+PS2.0 protocol, and PSDet junction positions when the data has strips.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ ROWS: dict[str, tuple[bool, bool, bool]] = {
     "cl_attraction": (True, False, True),
     "cl_hard_negatives_attraction": (True, True, True),
 }
+REPEATED = ("baseline", "cl_hard_negatives_attraction")  # the rows run once per seed
 LABELS = {
     "baseline": "baseline",
     "cl": "CL",
@@ -55,21 +58,45 @@ def _fmt(value: float | None) -> str:
     return "  n/a" if value is None else f"{value:.3f}"
 
 
+COLUMNS = (("slot P", "slot_precision"), ("slot R", "slot_recall"), ("junction P", "junction_precision"),
+           ("junction R", "junction_recall"), ("PSDet P", "strip_precision"), ("PSDet R", "strip_recall"))
+
+
 def format_table(results: dict[str, dict]) -> str:
-    lines = ["| model | slot P | slot R | junction P | junction R |", "|---|---|---|---|---|"]
-    for name, row in results.items():
-        lines.append(f"| {LABELS[name]} | {_fmt(row.get('slot_precision'))} | {_fmt(row.get('slot_recall'))} | "
-                     f"{_fmt(row.get('junction_precision'))} | {_fmt(row.get('junction_recall'))} |")
+    """One line per run; keys are run names, `<row>` or `<row>_seed<S>`."""
+    shown = [(title, key) for title, key in COLUMNS if any(key in row for row in results.values())]
+    lines = ["| model | seed | " + " | ".join(title for title, _ in shown) + " |",
+             "|---|---|" + "---|" * len(shown)]
+    for run, row in results.items():
+        name, _, seed = run.partition("_seed")
+        values = " | ".join(_fmt(row.get(key)) for _, key in shown)
+        lines.append(f"| {LABELS[name]} | {seed or row.get('seed', '')} | {values} |")
     return "\n".join(lines)
 
 
-def run_ablation(config: TrainConfig, data_root: str | Path, out_dir: str | Path, progress: bool = True) -> str:
-    """Train (or reuse) the five rows and return the table; it is also written to OUT/ablation.md."""
-    out_dir = Path(out_dir)
-    results: dict[str, dict] = {}
+def runs(config: TrainConfig, repeat_seeds: tuple[int, ...]) -> dict[str, TrainConfig]:
+    """Every run of the table by name: each row once, the repeated rows once per seed."""
+    planned = {}
     for name in ROWS:
-        row_dir = out_dir / name
         row = row_config(config, name)
+        if name in REPEATED and len(repeat_seeds) > 1:
+            for seed in repeat_seeds:
+                planned[f"{name}_seed{seed}"] = dataclasses.replace(row, seed=seed)
+        else:
+            planned[name] = row
+    return planned
+
+
+def run_ablation(config: TrainConfig, data_root: str | Path | None, out_dir: str | Path, progress: bool = True,
+                 repeat_seeds: tuple[int, ...] | None = None) -> str:
+    """Train (or reuse) every run and return the table; it is also written to OUT/ablation.md.
+    `data_root` None trains on the config's `data` mixture; `repeat_seeds` defaults to the
+    config's seed and the next one."""
+    out_dir = Path(out_dir)
+    seeds = repeat_seeds if repeat_seeds is not None else (config.seed, config.seed + 1)
+    results: dict[str, dict] = {}
+    for name, row in runs(config, seeds).items():
+        row_dir = out_dir / name
         done = _finished(row_dir / LAST, row)
         if done is None:
             resume = row_dir / LAST if (row_dir / LAST).is_file() else None
@@ -77,10 +104,12 @@ def run_ablation(config: TrainConfig, data_root: str | Path, out_dir: str | Path
             if trainer.fit() == "interrupted":
                 raise KeyboardInterrupt
             done = trainer.history[-1]
-        results[name] = done
+        results[name] = {**done, "seed": row.seed}
     table = format_table(results)
-    header = (f"Table 2 ablation: {config.epochs} epochs, batch {config.batch_size}, seed {config.seed}, "
-              f"data {data_root}\n\n")
+    data = data_root if data_root is not None else ", ".join(source.path for source in config.data)
+    steps = f", {config.steps_per_epoch} steps each" if config.steps_per_epoch else ""
+    header = (f"Table 2 ablation: {config.epochs} epochs{steps}, batch {config.batch_size}, seeds {list(seeds)} "
+              f"for {', '.join(REPEATED)}, seed {config.seed} otherwise, data {data}\n\n")
     (out_dir / "ablation.md").write_text(header + table + "\n")
     (out_dir / "ablation.json").write_text(json.dumps(results, indent=2))
     return header + table

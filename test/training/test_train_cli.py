@@ -32,19 +32,24 @@ def test_train_resume_and_plot_embeddings(make_config, synthetic_data, tmp_path,
     assert "junction cells" in capsys.readouterr().out
 
 
-def test_ablation_prints_the_five_rows(make_config, synthetic_data, tmp_path, capsys) -> None:
+def test_ablation_prints_the_five_rows_with_two_seeds_for_baseline_and_full(make_config, synthetic_data, tmp_path,
+                                                                           capsys) -> None:
     config = write_config(tmp_path / "tiny.yaml", make_config(epochs=1, max_images=2))
     out = tmp_path / "ablation"
     assert main(["--ablation", "--config", config, "--data", str(synthetic_data), "--out", str(out),
                  "--no-progress"]) == 0
     table = capsys.readouterr().out
-    for row in ("| baseline |", "| CL |", "| CL + hard negatives |", "| CL + attraction |",
-                "| CL + hard negatives + attraction |"):
+    for row in ("| baseline | 3 |", "| baseline | 4 |", "| CL | 3 |", "| CL + hard negatives | 3 |",
+                "| CL + attraction | 3 |", "| CL + hard negatives + attraction | 3 |",
+                "| CL + hard negatives + attraction | 4 |"):
         assert row in table
+    assert table.count("\n| ") == 8  # the header and seven runs
     assert (out / "ablation.md").is_file()
     contrastive = load_checkpoint(out / "cl_attraction" / "last.pt").metadata["train_config"]["loss"]
     assert contrastive["contrastive"] and contrastive["further_attraction"] and not contrastive["hard_negatives"]
-    assert not load_checkpoint(out / "baseline" / "last.pt").metadata["train_config"]["loss"]["contrastive"]
+    for seed in (3, 4):
+        baseline = load_checkpoint(out / f"baseline_seed{seed}" / "last.pt").metadata["train_config"]
+        assert not baseline["loss"]["contrastive"] and baseline["seed"] == seed
 
     # Finished rows are reused as they are; another budget in the same folder is refused.
     assert main(["--ablation", "--config", config, "--data", str(synthetic_data), "--out", str(out),
