@@ -1,5 +1,6 @@
-"""Training-step throughput: the fast path (`amp`: bf16 autocast of the network, bf16 inputs to
-the contrastive similarities) against the fp32 step, and their loss curves side by side.
+"""Training-step throughput: the fast path (`amp`: bf16 autocast of the network on channels-last
+activations, the contrastive denominator's hand-written backward pass with bf16 inputs) against
+today's fp32 step (plain autograd of the same loss, `reference_losses`), and their loss curves.
 
 Both paths run the trainer's own step (a batch from the trainer's data loader, the network, the
 full LaB-CL objective, backward, Adam) from the same initial weights on the same batches,
@@ -18,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from torch.utils.data import DataLoader
 
+from labcl_ros.bench.reference_losses import balanced_contrastive_reference
 from labcl_ros.data.synth.generate import generate_dataset
 from labcl_ros.training.config import TrainConfig
 from labcl_ros.training.trainer import Trainer
@@ -59,7 +61,10 @@ def _trainer(config: TrainConfig, data: Path, out: Path, fast: bool) -> Trainer:
     changes = {"amp": True} if fast else {"amp": False, "workers": 0}
     config = dataclasses.replace(config, data=[], steps_per_epoch=None, max_images=None, max_val_images=1,
                                  device="cpu", **changes)
-    return Trainer(config, data, out, progress=False, log=lambda _: None)
+    trainer = Trainer(config, data, out, progress=False, log=lambda _: None)
+    if not fast:
+        trainer.objective.contrastive_loss = balanced_contrastive_reference
+    return trainer
 
 
 def _batches(trainer: Trainer):

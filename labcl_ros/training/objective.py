@@ -37,6 +37,8 @@ class Objective:
                  device: torch.device, context: DistContext | None = None, bf16: bool = False) -> None:
         self.config = config
         self.bf16 = bf16  # the fast path: contrastive similarities from bfloat16 inputs
+        # Swappable for the plain autograd form, which `labcl_bench --train` times as today's step.
+        self.contrastive_loss = balanced_contrastive
         self.context = context or DistContext()
         self.log_q_id = torch.tensor(class_frequencies["id"], device=device).log()
         self.log_q_sh = torch.tensor(class_frequencies["shape"], device=device).log()
@@ -106,12 +108,12 @@ class Objective:
         if config.hard_negatives:
             banked.append(self.bank_hard.entries())
             bank_labels.append(torch.full((len(banked[1]),), BACKGROUND, device=labels.device))
-        cl_id, a_id = balanced_contrastive(z_id[anchors], labels[anchors], out["proto_id"], torch.cat(banked),
+        cl_id, a_id = self.contrastive_loss(z_id[anchors], labels[anchors], out["proto_id"], torch.cat(banked),
                                            torch.cat(bank_labels), config.temperature, config.further_attraction,
                                            config.denominator, self.bf16)
         # The shape space contrasts only the junction cells whose label gives the shape.
         with_shape = is_junction & shape_known
-        cl_sh, _ = balanced_contrastive(z_sh[with_shape], shapes[with_shape], out["proto_sh"],
+        cl_sh, _ = self.contrastive_loss(z_sh[with_shape], shapes[with_shape], out["proto_sh"],
                                         temperature=config.temperature, denominator=config.denominator,
                                         bf16=self.bf16)
 

@@ -8,6 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from labcl_ros.bench.reference_losses import balanced_contrastive_reference
 from labcl_ros.training.losses import balanced_contrastive, logit_compensated_ce, regression_loss
 
 TAU = 0.1
@@ -80,6 +81,36 @@ def test_balanced_contrastive_and_attraction_match_the_equations(name: str, deno
     expected_cl, expected_pull = reference(anchors, labels, prototypes, ref_bank, ref_bank_y, TAU, denominator)
     assert cl.item() == pytest.approx(expected_cl, abs=1e-5)
     assert pull.item() == pytest.approx(expected_pull, abs=1e-5)
+
+
+@pytest.mark.parametrize("denominator", ["printed", "bcl"])
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_the_hand_written_backward_pass_matches_autograd(name: str, denominator: str) -> None:
+    """The denominator's own backward pass against autograd of the plain expression, both forms."""
+    generator = torch.Generator().manual_seed(7 + len(name))
+    anchor_labels, bank_labels = CASES[name]
+    bank = None if bank_labels is None else unit(len(bank_labels), 6, generator=generator)
+    bank_y = None if bank_labels is None else torch.tensor(bank_labels, dtype=torch.long)
+    gradients = []
+    for loss in (balanced_contrastive, balanced_contrastive_reference):
+        anchors = unit(len(anchor_labels), 6, generator=torch.Generator().manual_seed(1)).requires_grad_()
+        prototypes = unit(2, 6, generator=torch.Generator().manual_seed(2)).requires_grad_()
+        cl, pull = loss(anchors, torch.tensor(anchor_labels), prototypes, bank, bank_y, TAU, attraction=True,
+                        denominator=denominator)
+        (cl + 0.5 * pull).backward()
+        gradients.append((cl.item(), anchors.grad, prototypes.grad))
+    (cl, anchors, prototypes), (cl_ref, anchors_ref, prototypes_ref) = gradients
+    assert cl == pytest.approx(cl_ref, abs=1e-5)
+    assert torch.allclose(anchors, anchors_ref, atol=1e-5) and torch.allclose(prototypes, prototypes_ref, atol=1e-5)
+
+
+def test_bf16_similarities_stay_close_to_fp32() -> None:
+    generator = torch.Generator().manual_seed(11)
+    anchors, prototypes = unit(300, 32, generator=generator), unit(2, 32, generator=generator)
+    labels = (torch.rand(300, generator=generator) < 0.1).long()
+    exact, _ = balanced_contrastive(anchors, labels, prototypes)
+    fast, _ = balanced_contrastive(anchors, labels, prototypes, bf16=True)
+    assert fast.item() == pytest.approx(exact.item(), rel=1e-3)
 
 
 def test_the_two_denominators_differ_by_the_anchor_term() -> None:
