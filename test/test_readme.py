@@ -301,9 +301,15 @@ def test_every_flag_of_inline_commands_is_an_option_of_its_command():
     assert not problems, "\n".join(problems)
 
 
+def _needs_the_venv() -> None:
+    if not VENV_BIN.is_dir():  # e.g. `colcon test` in a ROS workspace
+        pytest.skip(f"no {VENV_BIN}: the README's commands are checked in the set-up of `make test`")
+
+
 def test_the_set_up_installs_the_commands_editable_from_this_tree():
     """`make .venv` (and so `make test` and `make demo`) installs the package editable into .venv:
     every console script is in .venv/bin and runs this tree's code."""
+    _needs_the_venv()
     missing = [name for name in console_scripts() if not os.access(VENV_BIN / name, os.X_OK)]
     assert not missing, f"not in {VENV_BIN}: {', '.join(missing)} (run `make .venv`, which installs them)"
     direct_url = json.loads(importlib.metadata.distribution("labcl_ros").read_text("direct_url.json") or "{}")
@@ -361,6 +367,7 @@ def _workspace(root: Path) -> None:
 @pytest.mark.slow
 def test_readme_command_lines_run(tmp_path):
     """Each labcl_* line of the bash blocks, in the README's order, exits 0."""
+    _needs_the_venv()
     scripts = console_scripts()
     missing = [name for name in scripts if not os.access(VENV_BIN / name, os.X_OK)]
     assert not missing, f"not in {VENV_BIN}: {', '.join(missing)} (run `make .venv`, which installs them)"
