@@ -4,6 +4,7 @@
   labcl_train --config FILE --data DIR --out DIR --init MODEL.pt            fine-tune a model on your data
   labcl_train --ablation --config FILE --data DIR --out DIR [overrides]     the five rows of Table 2
   labcl_train --plot-embeddings CHECKPOINT --data DIR --out fig.png         the paper's Figure 7
+  labcl_train --ship CHECKPOINT --out MODEL.pt --threshold T                 a shipped model (fp16, inference only)
 
 --data DIR is a PS2.0-style dataset (training/ and testing/all/); without a testing split a
 seeded tenth of the training images is held out for validation. Without --data the config's
@@ -47,6 +48,13 @@ def build_parser() -> argparse.ArgumentParser:
                       help="train the five rows of the paper's Table 2 in OUT/<row>/ and print the table")
     mode.add_argument("--plot-embeddings", type=Path, metavar="CHECKPOINT",
                       help="plot shape- and id-space features with their prototypes (PCA) to OUT")
+    mode.add_argument("--ship", type=Path, metavar="CHECKPOINT",
+                      help="write OUT as a shipped model: inference weights in float16, with metadata")
+    shipping = parser.add_argument_group("--ship")
+    shipping.add_argument("--threshold", type=float, help="the model's operating threshold (required with --ship)")
+    shipping.add_argument("--name", help="the model's name (default: OUT's stem)")
+    shipping.add_argument("--trained-on", default="", help="one line saying what it was trained on")
+    shipping.add_argument("--command", default="", help="the training command, recorded in the metadata")
     overrides = parser.add_argument_group("overrides of the config file")
     overrides.add_argument("--epochs", type=int)
     overrides.add_argument("--max-images", type=int, help="use the first N training images")
@@ -102,6 +110,15 @@ def main(argv: list[str] | None = None) -> int:
             summary = plot_embeddings(args.plot_embeddings, args.data, args.out,
                                       device=args.device or "auto", max_images=args.max_images)
             print(summary)
+            return 0
+        if args.ship is not None:
+            if args.threshold is None or not 0.0 <= args.threshold <= 1.0:
+                parser.error("--ship needs --threshold in [0, 1]")
+            from labcl_ros.training.ship import ship_model
+
+            path = ship_model(args.ship, args.out, args.threshold, args.name or args.out.stem, args.trained_on,
+                              args.command)
+            print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB) from {args.ship}, threshold {args.threshold}")
             return 0
         if args.config is None:
             parser.error("--config is required for training and --ablation")

@@ -3,6 +3,8 @@ and one clear error (no traceback) for bad input."""
 
 from __future__ import annotations
 
+import pytest
+import torch
 import yaml
 
 from labcl_ros.model.checkpoint import load_checkpoint
@@ -58,6 +60,31 @@ def test_ablation_prints_the_five_rows_with_two_seeds_for_baseline_and_full(make
     assert main(["--ablation", "--config", config, "--data", str(synthetic_data), "--out", str(out),
                  "--no-progress", "--epochs", "2"]) == 2
     assert "another config" in capsys.readouterr().err
+
+
+def test_ship_writes_an_inference_model_and_init_fine_tunes_from_it(make_config, synthetic_data, tmp_path,
+                                                                    capsys) -> None:
+    config = write_config(tmp_path / "tiny.yaml", make_config(epochs=1, max_images=2))
+    run = tmp_path / "run"
+    assert main(["--config", config, "--data", str(synthetic_data), "--out", str(run), "--no-progress"]) == 0
+    model = tmp_path / "shipped.pt"
+    assert main(["--ship", str(run / "last.pt"), "--out", str(model), "--threshold", "0.9",
+                 "--trained-on", "six scenes", "--command", "labcl_train ..."]) == 0
+    shipped = load_checkpoint(model)
+    assert not shipped.has_training_parts and shipped.training_state is None
+    assert all(v.dtype == torch.float16 for v in torch.load(model, weights_only=True)["state_dict"].values()
+               if v.is_floating_point())
+    assert shipped.metadata["operating_threshold"] == 0.9 and shipped.metadata["trained_on"] == "six scenes"
+    assert shipped.metadata["name"] == "shipped" and shipped.metadata["epochs_completed"] == 1
+    assert "wrote" in capsys.readouterr().out
+    # Fine-tuning: a new run from the shipped weights, the training-only heads fresh.
+    tuned = tmp_path / "tuned"
+    assert main(["--config", config, "--data", str(synthetic_data), "--out", str(tuned), "--no-progress",
+                 "--init", str(model)]) == 0
+    assert load_checkpoint(tuned / "last.pt").metadata["init"] == str(model)
+    with pytest.raises(SystemExit) as exit_info:  # no threshold: a usage error
+        main(["--ship", str(run / "last.pt"), "--out", str(model)])
+    assert exit_info.value.code == 2 and "--threshold" in capsys.readouterr().err
 
 
 def test_bad_input_gives_one_error_line(make_config, synthetic_data, tmp_path, capsys) -> None:

@@ -1,0 +1,50 @@
+"""Turn a training checkpoint into a shipped model: inference weights only, stored as float16,
+with metadata that says what it was trained on, how, and at which threshold it operates."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from labcl_ros.data.psdet import DEFAULT_VAL_DRIVES, find_strips
+from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
+
+PSDET_SOURCE = ("PSDet benchmark (public GitHub repository wuzzh/Parking-slot-dataset, research data without "
+                "a licence file): real around-view side strips with junction positions")
+
+
+def _data_record(train_config: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each training source of the run; PSDet sources list their training and validation drives."""
+    records = []
+    for source in train_config.get("data") or []:
+        record = {key: source[key] for key in ("path", "format", "weight")}
+        if source["format"] == "psdet":
+            held_out = list(source.get("val_drives") or DEFAULT_VAL_DRIVES)
+            drives = sorted({s.drive for s in find_strips(source["path"]).samples}) if Path(source["path"]).is_dir() \
+                else []
+            record.update(origin=PSDET_SOURCE, validation_drives=held_out,
+                          training_drives=[d for d in drives if d not in held_out])
+        records.append(record)
+    return records
+
+
+def ship_model(checkpoint: str | Path, out: str | Path, threshold: float, name: str, trained_on: str,
+               command: str) -> Path:
+    """Write `out` from `checkpoint`; `threshold` becomes the model's recorded operating threshold."""
+    source = load_checkpoint(checkpoint)
+    meta = source.metadata
+    train_config = meta.get("train_config") or {}
+    metadata = {
+        "name": name,
+        "trained_on": trained_on,
+        "data": _data_record(train_config),
+        "init": meta.get("init"),
+        "training_command": command,
+        "operating_threshold": threshold,
+        "class_frequencies": meta.get("class_frequencies"),
+        "train_config": train_config,
+        "validation": meta.get("validation"),
+        "epochs_completed": meta.get("epochs_completed"),
+        "from_checkpoint": str(checkpoint),
+    }
+    return save_checkpoint(out, source.model, metadata, inference_only=True, half=True)
