@@ -258,3 +258,8 @@ def spin(node: LabclNode) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001 - re-raised unless it is the shutdown itself
+        # A signal shut the context down while a callback ran (the diagnostics timer): its
+        # publish failed on the way out, which is the shutdown, not an error.
+        if node.context.ok():
+            raise
