@@ -39,6 +39,9 @@ LARGE_SHM_PROFILE = Path(__file__).resolve().parents[2] / "config" / "fastdds_la
 NODE_NAME = "labcl_node"
 # A 20000 x 20000 JPEG header over a few hundred bytes: the decoder must refuse it unallocated.
 BOMB_SIDE = 20000
+# How long to wait for an answer or a diagnostics message: only for failing instead of hanging,
+# generous for a busy machine (every wait returns as soon as its condition holds).
+ANSWER_TIMEOUT_S = 60.0
 
 
 class StressError(RuntimeError):
@@ -172,7 +175,7 @@ class Driver:
         self.sent_order: list[int] = []
         self.answers: dict[int, float] = {}  # stamp (ns) -> perf_counter at receiving
         self.answer_order: list[int] = []
-        self.diagnostics: list[tuple[float, dict[str, str]]] = []
+        self.diagnostics: list[tuple[float, int, dict[str, str]]] = []  # (received, stamp in ns, values)
         self._last_stamp = 0
         self.node.create_subscription(PointCloud2, "junctions", self._on_junctions, QoSProfile(depth=100))
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, QoSProfile(depth=10))
@@ -209,11 +212,12 @@ class Driver:
 
     def _on_diagnostics(self, array: object) -> None:
         now = time.perf_counter()
+        stamp = array.header.stamp.sec * 1_000_000_000 + array.header.stamp.nanosec  # type: ignore[attr-defined]
         for status in array.status:  # type: ignore[attr-defined]
             values = diagnostic_values(status)
             if NODE_NAME in status.name or NODE_NAME in status.hardware_id or self.namespace in status.name:
                 with self.lock:
-                    self.diagnostics.append((now, values))
+                    self.diagnostics.append((now, stamp, values))
 
     def next_stamp(self) -> int:
         stamp = max(time.time_ns(), self._last_stamp + 1000)
@@ -245,13 +249,25 @@ class Driver:
 
     def latest_diagnostics(self) -> dict[str, str]:
         with self.lock:
-            return dict(self.diagnostics[-1][1]) if self.diagnostics else {}
+            return dict(self.diagnostics[-1][2]) if self.diagnostics else {}
 
-    def next_diagnostics(self, timeout: float = 5.0) -> dict[str, str]:
-        """The node's first /diagnostics values published after now (the node reports once a second)."""
+    def next_diagnostics(self, timeout: float = ANSWER_TIMEOUT_S) -> dict[str, str]:
+        """The node's first /diagnostics values received after now (the node reports once a second)."""
         now = time.perf_counter()
         self.wait_for(lambda: bool(self.diagnostics) and self.diagnostics[-1][0] > now, timeout)
         return self.latest_diagnostics()
+
+    def settled_diagnostics(self, after_ns: int, timeout: float = ANSWER_TIMEOUT_S) -> dict[str, str]:
+        """The node's first /diagnostics values stamped after `after_ns` (wall clock, as the node's
+        stamps) that account for every frame it received: none in hand or waiting. The latest
+        values if none do within `timeout`."""
+        def find() -> dict[str, str] | None:
+            with self.lock:
+                return next((dict(values) for _, stamp, values in self.diagnostics
+                             if stamp > after_ns and accounted(counters(values))), None)
+
+        self.wait_for(lambda: find() is not None, timeout)
+        return find() or self.latest_diagnostics()
 
     def latencies_ms(self, stamps: Sequence[int]) -> np.ndarray:
         with self.lock:
@@ -463,6 +479,21 @@ def counter_change(before: dict[str, str], after: dict[str, str]) -> dict[str, i
     return {key: value - old.get(key, 0) for key, value in new.items()}
 
 
+def accounted(counts: dict[str, int]) -> bool:
+    """Every frame the node received was processed, dropped for a newer one, or rejected."""
+    return bool(counts) and counts["frames_received"] == (counts["frames_processed"] + counts["frames_dropped"]
+                                                          + counts["frames_rejected"])
+
+
+def settle(driver: Driver, last_stamp: int, timeout: float = ANSWER_TIMEOUT_S) -> dict[str, str]:
+    """The node's /diagnostics values once it is done with every frame up to `last_stamp`: that
+    frame's answer (nothing newer supersedes it, and the frames before it arrived first), then the
+    first values stamped later that account for every frame received. A frame lost on the way
+    (best effort) is waited for until `timeout`."""
+    driver.wait_for(lambda: driver.answered(last_stamp), timeout)
+    return driver.settled_diagnostics(time.time_ns(), timeout)
+
+
 @dataclass
 class RunOptions:
     command: list[str]
@@ -506,7 +537,8 @@ def running_node(options: RunOptions, compressed: bool | None = None, namespace:
 
 
 def wait_until_answering(node: NodeProcess, driver: Driver, message: object, timeout: float) -> None:
-    """Publish a frame every quarter second until the node answers one (it is loading its model)."""
+    """Publish a frame every quarter second until the node answers one (it is loading its model,
+    or a new publisher is being matched); returns once the node is done with all of them."""
     deadline = time.perf_counter() + timeout
     while time.perf_counter() < deadline:
         if not node.alive():
@@ -514,6 +546,7 @@ def wait_until_answering(node: NodeProcess, driver: Driver, message: object, tim
                               f"{node.log()[-3000:]}")
         stamp = driver.publish(message, track=False)
         if driver.wait_for(lambda s=stamp: driver.answered(s), 0.25):
+            settle(driver, stamp)  # no earlier frame still in hand: counters taken now are exact
             driver.reset()
             return
     raise StressError(f"the node did not answer within {timeout:.0f} s:\n{node.log()[-3000:]}")
@@ -549,34 +582,24 @@ def _rss_summary(node: NodeProcess, start: float, end: float) -> dict[str, float
             "rss_max_mb": round(max(window) / 1024, 1), "rss_growth_mb": round((end_kb - start_kb) / 1024, 1)}
 
 
-def wait_until_quiet(driver: Driver, quiet_s: float = 0.5, limit_s: float = 15.0) -> None:
-    """Wait until no answer has arrived for `quiet_s` (at most `limit_s`)."""
-    deadline = time.perf_counter() + limit_s
-    while time.perf_counter() < deadline:
-        count = len(driver.answers)
-        time.sleep(quiet_s)
-        if len(driver.answers) == count:
-            return
-
-
 def stream(options: RunOptions, rate_hz: float, count: int | None, duration: float | None) -> dict:
     """Publish good frames at `rate_hz`; latency, answers, drops and memory, start against end."""
     frames = [good_message(scene_image(options.size, seed), options.compressed) for seed in range(4)]
     with running_node(options, depth=options.depth) as (node, driver):
-        publish_at_rate(driver, frames, rate_hz, duration=options.warmup_s, node=node)  # caches, allocator
-        wait_until_quiet(driver)
+        warmup = publish_at_rate(driver, frames, rate_hz, duration=options.warmup_s, node=node)  # caches, allocator
+        before = settle(driver, warmup[-1]) if warmup else driver.latest_diagnostics()
         driver.reset()
-        before = driver.next_diagnostics()
         start = time.perf_counter()
         stamps = publish_at_rate(driver, frames, rate_hz, count=count, duration=duration, node=node)
         end = time.perf_counter()
-        # Answers still arriving after the last frame show what was queued; wait for them to stop.
-        wait_until_quiet(driver)
-        after = driver.next_diagnostics()
+        # Answers still arriving after the last frame show what was queued (a queue answers the
+        # last frame last, so settling waits for all of them).
+        after = settle(driver, stamps[-1])
         with driver.lock:
             answered = [s for s in stamps if s in driver.answers]
             after_last = sum(1 for s in answered if driver.answers[s] > end)
-            last = driver.answer_order[-1] if driver.answer_order else None
+            order = [s for s in driver.answer_order if s in driver.sent]
+            last = order[-1] if order else None
         tenth = max(1, len(stamps) // 10)
         return {
             "rate_hz": rate_hz,
@@ -588,6 +611,7 @@ def stream(options: RunOptions, rate_hz: float, count: int | None, duration: flo
             "answered_after_publishing_stopped": after_last,
             # 0 when the very last frame sent was answered: the newest frame won.
             "last_answer_frames_before_end": len(stamps) - 1 - stamps.index(last) if last in stamps else None,
+            "answers_in_stamp_order": order == sorted(order),
             "node_counters": counter_change(before, after),
             "latency_ms": percentiles(driver.latencies_ms(answered)),
             "latency_first_tenth_ms": percentiles(driver.latencies_ms(stamps[:tenth])),
@@ -598,13 +622,31 @@ def stream(options: RunOptions, rate_hz: float, count: int | None, duration: flo
         }
 
 
+def reject_reason(driver: Driver, case: BadCase, timeout: float = ANSWER_TIMEOUT_S) -> str | None:
+    """Send `case` alone to an idle node and wait until its counters show the frame handled: the
+    reject reason they count it under ('rejected_...'), None if it was not rejected."""
+    before = counters(driver.latest_diagnostics())
+    driver.publish(case.message(), track=False)
+
+    def handled(values: dict[str, str]) -> bool:
+        now = counters(values)
+        return now["frames_received"] > before["frames_received"] and accounted(now)
+
+    driver.wait_for(lambda: handled(driver.latest_diagnostics()), timeout)
+    after = counters(driver.latest_diagnostics())
+    return next((key for key in sorted(after) if key.startswith("rejected_") and after[key] > before.get(key, 0)),
+                None)
+
+
 def fuzz(options: RunOptions, cases: int, rate_hz: float, good_after: int = 5, seed: int = 0) -> dict:
     """Publish `cases` malformed messages (of `options.compressed`'s type) with a good frame every
-    100, then `good_after` good frames one by one; report what was answered and counted."""
+    100, then `good_after` (at least 1) good frames one by one; report what was answered and
+    counted. Then one case of each kind alone, each handled before the next (a flood lets the node
+    drop any of them for a newer one): the reason the node rejected each kind for."""
     generated = bad_cases(cases, options.compressed, seed)
     good = good_message(scene_image(options.size), options.compressed)
     with running_node(options, depth=50) as (node, driver):
-        before = driver.next_diagnostics()
+        before = driver.latest_diagnostics()
         good_during: list[int] = []
         start = time.perf_counter()
         for k, case in enumerate(generated):
@@ -620,9 +662,14 @@ def fuzz(options: RunOptions, cases: int, rate_hz: float, good_after: int = 5, s
         good_after_stamps = []
         for _ in range(good_after):
             stamp = driver.publish(good)
-            driver.wait_for(lambda s=stamp: driver.answered(s), 10.0)
+            driver.wait_for(lambda s=stamp: driver.answered(s), ANSWER_TIMEOUT_S)
             good_after_stamps.append(stamp)
-        after = driver.next_diagnostics()
+        after = settle(driver, good_after_stamps[-1])
+        first_of_kind: dict[str, BadCase] = {}
+        for case in generated:
+            first_of_kind.setdefault(case.kind, case)
+        reasons = {kind: reject_reason(driver, first_of_kind[kind]) for kind in sorted(first_of_kind)
+                   if node.alive()}
         with driver.lock:
             answers_to_bad = sum(1 for stamp in driver.answer_order if stamp not in driver.sent)
         return {
@@ -637,6 +684,7 @@ def fuzz(options: RunOptions, cases: int, rate_hz: float, good_after: int = 5, s
             "answers_to_bad_frames": answers_to_bad,
             "node_counters": counter_change(before, after),
             "node_diagnostics": after,
+            "reject_reason_by_kind": reasons,
         }
 
 
