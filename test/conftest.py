@@ -1,11 +1,13 @@
 """Shared fixtures: a tiny checkpoint, the colcon-installed package, `ros2 run` resolution,
-the real PS2.0 samples, and an isolated DDS domain for the tests that talk over rclpy.
+the real PS2.0 samples, a forward pass the test holds (forward_gate.py), and an isolated DDS
+domain for the tests that talk over rclpy.
 
 The environment is set up at import time, before any test module imports torch or rclpy.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -33,6 +35,11 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 REAL_SAMPLES = REPO_ROOT.parent / "shared" / "real_samples"
 PACKAGE = "labcl_ros"
 
+_gate_spec = importlib.util.spec_from_file_location("labcl_forward_gate", Path(__file__).with_name("forward_gate.py"))
+_gate_module = importlib.util.module_from_spec(_gate_spec)
+_gate_spec.loader.exec_module(_gate_module)
+ForwardGate = _gate_module.ForwardGate
+
 
 def tiny_model_config_value() -> ModelConfig:
     """The smallest useful LaB-CL network: light backbone, 128 px input, 8 x 8 grid."""
@@ -52,6 +59,13 @@ def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     model = LaBCLNet(tiny_model_config_value()).eval()
     path = tmp_path_factory.mktemp("checkpoint") / "tiny.pt"
     return save_checkpoint(path, model, metadata={"note": "random weights for tests"})
+
+
+@pytest.fixture
+def forward_gate(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str], ForwardGate]:
+    """`forward_gate(name)`: a new `ForwardGate`, in a folder of its own (not the test's tmp_path),
+    for a program whose forward passes the test holds and lets go."""
+    return lambda name: ForwardGate(tmp_path_factory.mktemp(f"gate_{name}"))
 
 
 @pytest.fixture
