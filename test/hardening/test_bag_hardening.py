@@ -11,8 +11,6 @@ import re
 import shutil
 import signal
 import subprocess
-import sys
-import time
 from pathlib import Path
 
 import cv2
@@ -27,6 +25,7 @@ from labcl_ros.tools.replay import main as replay_main
 
 FRAMES = 30
 REPO_ROOT = Path(__file__).resolve().parents[2]
+SUBPROCESS_TIMEOUT_S = 180.0  # importing torch on a busy machine; only for failing instead of hanging
 
 
 @pytest.fixture(scope="module")
@@ -305,32 +304,30 @@ def test_a_bad_params_file_names_the_file_and_key(bags: dict[str, Path], tiny_ch
     assert not (tmp_path / "out").exists()
 
 
-def test_an_interrupted_replay_leaves_no_half_bag(image_folder: Path, slow_checkpoint: Path, tmp_path: Path) -> None:
-    """SIGINT in the middle of a replay: exit 130, no output bag, no staging folder."""
-    folder = tmp_path / "many"
-    folder.mkdir()
-    for index in range(4):
-        for source in sorted(image_folder.glob("*.png")):
-            shutil.copy(source, folder / f"{index}_{source.name}")
-    bag = make_bag(folder, tmp_path / "long", "mcap", 10.0, start_ns=1_000_000_000).path
+def test_an_interrupted_replay_leaves_no_half_bag(bags: dict[str, Path], tiny_checkpoint: Path, forward_gate,
+                                                  tmp_path: Path) -> None:
+    """SIGINT while frame 4 is inside the model (held there by the test), three frames already
+    written: the frame finishes, replay stops before the next, exit 130, no output bag, no
+    staging folder."""
+    gate = forward_gate("replay")
+    gate.allow(3)
     out = tmp_path / "out"
-    command = [sys.executable, "-m", "labcl_ros.tools.replay", str(bag), "--out", str(out), "--model",
-               str(slow_checkpoint), "--batch-size", "1"]
+    command = gate.command(["-m", "labcl_ros.tools.replay", str(bags["mcap"]), "--out", str(out), "--model",
+                            str(tiny_checkpoint), "--batch-size", "1", "--no-progress"])
     process = subprocess.Popen(command, cwd=REPO_ROOT, stderr=subprocess.PIPE, text=True)
-    # Wait until the progress bar has moved: frames are being written into the staging bag.
-    deadline = time.monotonic() + 60
-    seen = ""
-    while time.monotonic() < deadline and process.poll() is None:
-        seen += process.stderr.read(1)
-        if seen.endswith("]") and any(int(done) > 2 for done in re.findall(r"\| *(\d+)/\d+ \[", seen)):
-            break
-    assert process.poll() is None, seen
-    staging = [p for p in tmp_path.iterdir() if ".partial" in p.name]
-    assert staging, "the replay writes into a staging folder"
-    process.send_signal(signal.SIGINT)
-    err = seen + process.communicate(timeout=60)[1]
+    try:
+        assert gate.wait_entered(4, SUBPROCESS_TIMEOUT_S) and process.poll() is None, process.poll()
+        staging = [p for p in tmp_path.iterdir() if ".partial" in p.name]
+        assert staging, "the replay writes into a staging folder"
+        process.send_signal(signal.SIGINT)
+        gate.release()
+        err = process.communicate(timeout=SUBPROCESS_TIMEOUT_S)[1]
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
     assert process.returncode == 130, err
-    assert "interrupted; no output bag was written" in err and "Traceback" not in err, err
+    assert "SIGINT after 4 frames: interrupted; no output bag was written" in err and "Traceback" not in err, err
     assert not out.exists() and _no_leftovers(tmp_path)
 
 

@@ -211,9 +211,9 @@ def test_a_checkpoint_whose_config_repr_explodes_is_refused_quickly(tiny_checkpo
         "except CheckpointError as exc:\n"
         "    print(exc)\n"
     )
-    try:
+    try:  # the repr would take for ever; importing torch on a busy machine takes seconds
         result = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True,
-                                timeout=60, cwd=Path(__file__).resolve().parents[2])
+                                timeout=180, cwd=Path(__file__).resolve().parents[2])
     except subprocess.TimeoutExpired:
         pytest.fail("loading the checkpoint hung on the error message")
     assert result.returncode == 0, result.stderr

@@ -2,7 +2,9 @@
 this session's isolated ROS_DOMAIN_ID: fuzzed frames, overload, a short soak, a camera that dies
 and comes back, bad parameters while frames flow, signals during inference, a missing GPU and
 untrusted model files. The figures (latency, memory) come from `labcl_ros.tools.stress`, which
-runs the minute-long and 10,000-frame forms; here no assertion depends on timing."""
+runs the minute-long and 10,000-frame forms; here no assertion depends on the machine's speed:
+where the model must be busy, the test holds its forward pass (forward_gate.py), and every wait
+is for a condition (generous timeouts only for failing instead of hanging)."""
 
 from __future__ import annotations
 
@@ -18,16 +20,21 @@ import pytest
 import torch
 
 from labcl_ros.tools.stress import (
+    ANSWER_TIMEOUT_S,
     COMPRESSED_KINDS,
     RAW_KINDS,
     NodeProcess,
     RunOptions,
+    accounted,
+    counter_change,
     fuzz,
     good_message,
     publish_at_rate,
     running_node,
     scene_image,
+    settle,
     stream,
+    wait_until_answering,
 )
 
 # Every kind of bad frame the generator makes lands in one of these reject reasons of the node.
@@ -35,12 +42,11 @@ RAW_REASONS = {"rejected_unsupported_encoding", "rejected_zero_size", "rejected_
                "rejected_data_too_short"}
 COMPRESSED_REASONS = {"rejected_undecodable", "rejected_format_mismatch", "rejected_unsupported_format",
                       "rejected_too_large"}
-
-
-def _accounted(counters: dict[str, int]) -> bool:
-    """Every frame the node received was processed, dropped for a newer one, or rejected."""
-    return counters["frames_received"] == (counters["frames_processed"] + counters["frames_dropped"]
-                                           + counters["frames_rejected"])
+# Frames sent while one is held in the model: the node's subscription depth (sensor-data QoS),
+# so none can be lost on the way and the node receives exactly this many.
+BURST = 5
+STOP_TIMEOUT_S = 60.0  # a node that ignores a signal hangs for ever; a busy one takes seconds
+START_TIMEOUT_S = 180.0  # several processes importing torch side by side on a busy machine
 
 
 @pytest.mark.parametrize("compressed", [False, True], ids=["raw", "compressed"])
@@ -49,48 +55,66 @@ def test_fuzzed_frames_are_rejected_counted_and_the_node_keeps_answering(run_opt
     run_options.compressed = compressed
     result = fuzz(run_options, cases=1000, rate_hz=500.0, good_after=5)
     counters = result["node_counters"]
+    expected_reasons = COMPRESSED_REASONS if compressed else RAW_REASONS
 
     assert result["kinds"] == sorted(COMPRESSED_KINDS if compressed else RAW_KINDS)
     assert result["node_alive_after_fuzz"], result
     assert result["good_answered_after"] == result["good_sent_after"], result
     assert result["answers_to_bad_frames"] == 0, result
-    assert _accounted(counters), counters
+    assert accounted(counters), counters
     # No malformed frame is ever processed: outputs come from the good frames only.
     assert counters["frames_processed"] <= result["good_sent_during"] + result["good_sent_after"]
+    # The flood lets the node drop any frame for a newer one, so which reasons it counted there
+    # depends on speed; each kind sent alone afterwards is rejected, for one of the reasons.
     reasons = {key for key, count in counters.items() if key.startswith("rejected_") and count > 0}
-    assert reasons == (COMPRESSED_REASONS if compressed else RAW_REASONS), counters
-    assert counters["frames_rejected"] > 0
+    assert reasons <= expected_reasons, counters
+    by_kind = result["reject_reason_by_kind"]
+    assert sorted(by_kind) == result["kinds"] and set(by_kind.values()) == expected_reasons, by_kind
 
 
-def test_overload_drops_old_frames_instead_of_queueing(run_options: RunOptions, slow_checkpoint: Path) -> None:
-    """100 Hz into a model that manages about 10: newest frame wins, nothing piles up."""
-    run_options.model = str(slow_checkpoint)
-    result = stream(run_options, rate_hz=100.0, count=None, duration=2.5)
-    counters = result["node_counters"]
-
-    assert result["node_alive"]
-    assert counters["frames_dropped"] > counters["frames_processed"], result  # most frames were superseded
-    assert _accounted(counters), counters
-    # A queue would go on answering hundreds of stale frames after the stream ends; newest-wins
-    # leaves the frame in the forward pass and the one waiting (plus answers still in transit).
-    assert result["answered_after_publishing_stopped"] <= 8, result
-    assert result["last_answer_frames_before_end"] == 0, result  # the newest frame was the last one answered
-    print("overload (test form):", {k: result[k] for k in ("frames_sent", "frames_answered", "latency_ms",
-                                                            "rss_growth_mb")})
+def test_overload_drops_old_frames_instead_of_queueing(run_options: RunOptions, forward_gate) -> None:
+    """BURST frames arrive while one is inside the model (held there by the test): when it is
+    let go, the node answers the newest of them and drops the others. A queue would answer all
+    BURST, a node keeping the oldest would answer the first."""
+    gate = forward_gate("overload")
+    run_options.command = gate.command(run_options.command)
+    frames = [good_message(scene_image(run_options.size, seed), False) for seed in range(2)]
+    with running_node(run_options, depth=BURST + 1) as (node, driver):
+        # The node resubscribes once to follow the reliable publisher; not during the burst.
+        assert driver.wait_for(lambda: driver.latest_diagnostics().get("reliability") == "reliable",
+                               ANSWER_TIMEOUT_S), driver.latest_diagnostics()
+        before = driver.latest_diagnostics()
+        passes = gate.entered()
+        gate.hold()
+        held = driver.publish(frames[0])
+        assert gate.wait_entered(passes + 1, ANSWER_TIMEOUT_S), node.log()[-2000:]
+        burst = [driver.publish(frames[1]) for _ in range(BURST)]
+        assert driver.wait_for(lambda: counter_change(before, driver.latest_diagnostics())["frames_received"]
+                               == 1 + BURST, ANSWER_TIMEOUT_S), driver.latest_diagnostics()
+        assert gate.entered() == passes + 1  # nothing else reached the model meanwhile
+        gate.release()
+        counters = counter_change(before, settle(driver, burst[-1]))
+        assert node.alive()
+    assert counters == {"frames_received": 1 + BURST, "frames_processed": 2, "frames_dropped": BURST - 1,
+                        "frames_rejected": 0}, counters
+    assert driver.answer_order == [held, burst[-1]]  # the newest frame answered last, nothing after it
 
 
 def test_short_soak_answers_every_frame_with_flat_memory(run_options: RunOptions) -> None:
-    """150 camera-sized (600 x 600 bgr8, 1 MB) frames at camera rate. A node that kept every
-    frame would grow by 150 MB; the bound is half of that and far over allocator noise."""
+    """150 camera-sized (600 x 600 bgr8, 1 MB) frames at camera rate. How many the node answers
+    depends on its speed; that each is answered or counted, in order, does not. A node that kept
+    every frame would grow by 150 MB; the bound is half of that and far over allocator noise."""
     run_options.size = 600
     run_options.depth = 5  # as sensor-data QoS: a reliable writer of depth 1 loses 1 MB frames under load
     result = stream(run_options, rate_hz=30.0, count=150, duration=None)
     counters = result["node_counters"]
 
     assert result["node_alive"]
-    assert _accounted(counters) and counters["frames_rejected"] == 0, counters
-    assert result["frames_answered"] == counters["frames_processed"], result
-    assert result["frames_answered"] >= result["frames_sent"] // 2, result
+    assert accounted(counters) and counters["frames_rejected"] == 0, counters
+    assert counters["frames_received"] <= result["frames_sent"], result
+    assert 0 < result["frames_answered"] == counters["frames_processed"], result
+    assert result["last_answer_frames_before_end"] == 0, result  # the newest frame answered, last
+    assert result["answers_in_stamp_order"], result
     assert result["rss_growth_mb"] is not None and result["rss_growth_mb"] < 75, result
     print("soak (test form):", {k: result[k] for k in ("frames_sent", "frames_answered", "latency_first_tenth_ms",
                                                         "latency_last_tenth_ms", "rss_growth_mb")})
@@ -121,15 +145,15 @@ def test_camera_process_dies_and_comes_back(shared_node, module_options: RunOpti
         before = len(driver.answer_order)
         camera = _camera(driver.namespace, reliable, module_options.env)
         try:
-            assert driver.wait_for(lambda b=before: len(driver.answer_order) >= b + 5, 60.0), (
+            assert driver.wait_for(lambda b=before: len(driver.answer_order) >= b + 5, ANSWER_TIMEOUT_S), (
                 f"no answers from a {'reliable' if reliable else 'best-effort'} camera:\n{node.log()[-2000:]}")
         finally:
             camera.kill()  # SIGKILL: no goodbye on the DDS graph
             camera.wait()
     assert "resubscribing" in node.log()
     driver.set_publisher(True)
-    stamp = driver.publish(good_message(scene_image(128), False))
-    assert driver.wait_for(lambda: driver.answered(stamp), 30.0), node.log()[-2000:]
+    # Again until one is answered: the node may resubscribe as the killed cameras leave the graph.
+    wait_until_answering(node, driver, good_message(scene_image(128), False), ANSWER_TIMEOUT_S)
     assert node.alive()
 
 
@@ -153,7 +177,7 @@ def _set(client, name: str, value) -> tuple[bool, str]:
     from rclpy.parameter import Parameter
 
     future = client.set_parameters([Parameter(name, value=value)])
-    deadline = time.perf_counter() + 20.0
+    deadline = time.perf_counter() + ANSWER_TIMEOUT_S
     while not future.done() and time.perf_counter() < deadline:
         time.sleep(0.01)
     assert future.done(), f"no answer to setting {name}"
@@ -166,15 +190,16 @@ def test_bad_parameters_are_refused_while_frames_flow(shared_node, module_option
 
     node, driver = shared_node
     driver.set_publisher(True)
-    client = AsyncParameterClient(driver.node, f"{driver.namespace}/labcl_node")
-    assert client.wait_for_services(timeout_sec=20.0)
     frames = [good_message(scene_image(128, seed), False) for seed in range(2)]
-    answers_before = len(driver.answer_order)
+    wait_until_answering(node, driver, frames[0], ANSWER_TIMEOUT_S)  # the new publisher is matched
+    client = AsyncParameterClient(driver.node, f"{driver.namespace}/labcl_node")
+    assert client.wait_for_services(timeout_sec=ANSWER_TIMEOUT_S)
+    streamed: list[int] = []
     done = threading.Event()
 
     def stream_until_done() -> None:
         while not done.is_set():
-            publish_at_rate(driver, frames, 30.0, count=10)
+            streamed.extend(publish_at_rate(driver, frames, 30.0, count=10))
 
     streaming = threading.Thread(target=stream_until_done, daemon=True)
     streaming.start()
@@ -194,36 +219,39 @@ def test_bad_parameters_are_refused_while_frames_flow(shared_node, module_option
 
     future = client.get_parameters(["decode.score_threshold", "slots.perpendicular_min_sq",
                                     "geometry.metres_per_pixel", "model_path"])
-    assert driver.wait_for(future.done, 20.0)
+    assert driver.wait_for(future.done, ANSWER_TIMEOUT_S)
     values = [v.double_value if v.type == 3 else v.string_value for v in future.result().values]
     assert values == [0.3, 0.044771278151623496, 10.0 / 600.0, module_options.model]
     assert "perpendicular_max_sq" in refused["slots.perpendicular_min_sq"]
     assert node.alive()
-    assert len(driver.answer_order) > answers_before
+    # Answering all along: the newest frame streamed meanwhile is answered (nothing supersedes it).
+    assert driver.wait_for(lambda: driver.answered(streamed[-1]), ANSWER_TIMEOUT_S)
     stamp = driver.publish(frames[0])
-    assert driver.wait_for(lambda: driver.answered(stamp), 20.0)
+    assert driver.wait_for(lambda: driver.answered(stamp), ANSWER_TIMEOUT_S)
     assert "Traceback" not in node.log()
 
 
-def test_sigint_and_sigterm_during_inference_exit_cleanly(run_options: RunOptions, slow_checkpoint: Path) -> None:
-    """Two nodes busy with 600 x 600 frames in a ~0.1 s forward pass: one gets SIGINT, the other
-    SIGTERM, while a frame is in flight. Both exit 0 with nothing but INFO in their logs."""
-    run_options.model = str(slow_checkpoint)
-    run_options.size = 600
-    frames = [good_message(scene_image(600), False)]
-    with running_node(run_options, namespace="/sigint") as (sigint_node, sigint_driver), \
-            running_node(run_options, namespace="/sigterm") as (sigterm_node, sigterm_driver):
-        feeders = [threading.Thread(target=publish_at_rate, args=(driver, frames, 30.0), kwargs={"duration": 1.5})
-                   for driver in (sigint_driver, sigterm_driver)]
-        for feeder in feeders:
-            feeder.start()
-        time.sleep(1.0)
-        assert sigint_node.alive() and sigterm_node.alive()
+def test_sigint_and_sigterm_during_inference_exit_cleanly(run_options: RunOptions, forward_gate) -> None:
+    """Two nodes, each with a frame inside the model (held there by the test) and another on its
+    way: one gets SIGINT, the other SIGTERM. The held forward pass ends only once the signal has
+    shut the ROS context down, so the frame finishes with nowhere left to publish. Both exit 0
+    with nothing but INFO in their logs."""
+    frames = [good_message(scene_image(run_options.size, seed), False) for seed in range(2)]
+    gates = {name: forward_gate(name) for name in ("sigint", "sigterm")}
+    with running_node(dataclasses.replace(run_options, command=gates["sigint"].command(run_options.command)),
+                      namespace="/sigint") as (sigint_node, sigint_driver), \
+            running_node(dataclasses.replace(run_options, command=gates["sigterm"].command(run_options.command)),
+                         namespace="/sigterm") as (sigterm_node, sigterm_driver):
+        for gate, node, driver in ((gates["sigint"], sigint_node, sigint_driver),
+                                   (gates["sigterm"], sigterm_node, sigterm_driver)):
+            passes = gate.entered()
+            gate.hold()
+            driver.publish(frames[0])
+            assert gate.wait_entered(passes + 1, ANSWER_TIMEOUT_S), node.log()[-2000:]
+            driver.publish(frames[1])
         results = {}
         for name, node, sig in (("SIGINT", sigint_node, signal.SIGINT), ("SIGTERM", sigterm_node, signal.SIGTERM)):
-            results[name] = (*node.stop(sig, timeout=20.0), node.log())
-        for feeder in feeders:
-            feeder.join()
+            results[name] = (*node.stop(sig, timeout=STOP_TIMEOUT_S), node.log())
     for name, (code, seconds, log) in results.items():
         print(f"{name}: exit code {code} after {seconds:.2f} s")
         assert code == 0, (name, log[-2000:])
@@ -286,7 +314,7 @@ def test_the_node_refuses_to_start_with_one_clear_error(run_options: RunOptions,
     for name, (_, _, expected_code, expected) in cases.items():
         node = nodes[name]
         try:
-            code = node.process.wait(60)
+            code = node.process.wait(START_TIMEOUT_S)
         except subprocess.TimeoutExpired:
             code = "still running"
         finally:
