@@ -105,6 +105,13 @@ def measure_added_latency(model_path: str | Path, frames: int = 100, warmup: int
                 if not ready.wait_for(lambda index=index: len(answered.get(index, ())) >= 2,
                                       ANSWER_TIMEOUT_S):
                     raise RuntimeError(f"frame {index} was not answered within {ANSWER_TIMEOUT_S} s")
+        # The node keeps a frame's timings just after publishing its outputs: wait for the last
+        # frame's, or its samples would pair with the camera's times one frame off.
+        deadline = time.monotonic() + ANSWER_TIMEOUT_S
+        while len(node.statistics.samples()[0]) < warmup + frames:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the node did not count its last frame within {ANSWER_TIMEOUT_S} s")
+            time.sleep(0.001)
         latency, detect = (a[-frames:] for a in node.statistics.samples())
         end_to_end = np.array([max(answered[i]) - sent[i] for i in range(warmup, warmup + frames)])
         detection = node.detector.detect(image)

@@ -56,7 +56,7 @@ def main() -> int:
     parser.add_argument("--compressed", choices=("jpeg", "png"))
     parser.add_argument("--reliability", choices=("reliable", "best_effort"), default="reliable")
     parser.add_argument("--count", type=int, default=3)
-    parser.add_argument("--timeout", type=float, default=20.0)
+    parser.add_argument("--timeout", type=float, default=60.0)
     args = parser.parse_args()
 
     reliability = ReliabilityPolicy.RELIABLE if args.reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT

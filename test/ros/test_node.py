@@ -36,6 +36,7 @@ from labcl_ros.config import DecodeConfig, DetectorConfig
 from labcl_ros.detector import Detection, Detector, DeviceError, image_slots, vehicle_slots
 from labcl_ros.imaging import SUPPORTED_ENCODINGS, decode_compressed, decode_raw, encode_compressed
 from labcl_ros.model.checkpoint import CheckpointError
+from labcl_ros.ros.diagnostics import StatisticsSnapshot
 from labcl_ros.ros.messages import cloud_points, junction_cloud, slot_markers, slot_points
 from labcl_ros.ros.node import LabclNode
 from labcl_ros.structures import SHAPE_L, SHAPE_T, SLOT_PARALLEL, SLOT_PERPENDICULAR, Junctions, Slots
@@ -44,13 +45,17 @@ from labcl_ros.visualization import draw_detection
 REPO_ROOT = Path(__file__).resolve().parents[2]
 PUBLISHER_SCRIPT = Path(__file__).with_name("image_publisher.py")
 LARGE_SHM_PROFILE = REPO_ROOT / "config" / "fastdds_large_shm.xml"
-DEADLINE_S = 20.0  # only for failing instead of hanging; nothing asserts on time
+DEADLINE_S = 60.0  # only for failing instead of hanging on a busy machine; nothing asserts on time
 TEST_CONFIG = DetectorConfig(decode=DecodeConfig(score_threshold=0.0))
 NODE_OVERRIDES = {"decode.score_threshold": 0.0, "publish_debug_image": True}
 
 _spec = importlib.util.spec_from_file_location("labcl_test_image_publisher", PUBLISHER_SCRIPT)
 camera = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(camera)
+
+
+def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
 
 
 def wait_for(condition: Callable[[], bool], what: str, timeout: float = DEADLINE_S) -> None:
@@ -121,9 +126,14 @@ class Harness:
     def wait_rejected(self, total: int) -> None:
         wait_for(lambda: self.node.statistics.snapshot().rejected_total >= total, f"{total} rejected frames")
 
-    def latest_diagnostics(self, newer_than: int = 0) -> dict[str, str]:
-        wait_for(lambda: len(self.diagnostics) > newer_than, "a diagnostics message")
-        return {kv.key: kv.value for kv in self.diagnostics[-1].values}
+    def diagnostics_when(self, condition: Callable[[dict[str, str]], bool], what: str) -> DiagnosticStatus:
+        """The first diagnostics status whose values meet `condition`. The node reports once a
+        second and counts a frame after publishing its outputs, so a report may lag an answer."""
+        def find() -> DiagnosticStatus | None:
+            return next((s for s in list(self.diagnostics) if condition(diagnostic_values(s))), None)
+
+        wait_for(lambda: find() is not None, what)
+        return find()
 
     def close(self) -> None:
         self.executor.shutdown()
@@ -241,7 +251,7 @@ def test_frames_from_another_process_are_all_answered(harness_factory, reference
     result = subprocess.run(
         [sys.executable, str(PUBLISHER_SCRIPT), "--width", str(width), "--height", str(height),
          "--reliability", reliability, "--count", str(count)],
-        env=env, capture_output=True, text=True, timeout=60)
+        env=env, capture_output=True, text=True, timeout=2 * DEADLINE_S)
     assert result.returncode == 0, result.stderr
     wanted = ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT
     assert harness.node.reliability == wanted  # followed the publisher's reliability
@@ -308,14 +318,14 @@ def test_bad_raw_input_is_counted_and_the_node_keeps_answering(harness_factory) 
         good = camera.frame_message(1, 64, 48, "rgb8", 2, None)
         good.header.stamp.sec = 300 + total
         harness.send(publisher, good)  # still answering
-    seen = len(harness.diagnostics)
-    values = harness.latest_diagnostics(newer_than=seen)
+    # The last good frame comes after every bad one: a report that counts it counts them all.
+    status = harness.diagnostics_when(lambda v: v["frames_processed"] == str(len(cases)), "the last frame counted")
+    values = diagnostic_values(status)
     assert values["frames_rejected"] == str(len(cases))
     assert values["rejected_unsupported_encoding"] == "2"
     for reason in ("data_too_short", "zero_size", "step_too_small"):
         assert values[f"rejected_{reason}"] == "1"
-    assert values["frames_processed"] == str(len(cases))
-    assert harness.diagnostics[-1].level in (DiagnosticStatus.OK, DiagnosticStatus.WARN)
+    assert status.level in (DiagnosticStatus.OK, DiagnosticStatus.WARN)
 
 
 def test_bad_compressed_input_is_counted(harness_factory) -> None:
@@ -339,6 +349,10 @@ def test_bad_compressed_input_is_counted(harness_factory) -> None:
 
 # Threading: only the newest frame -------------------------------------------------------
 
+def _idle(snapshot: StatisticsSnapshot) -> bool:
+    return snapshot.received == snapshot.processed + snapshot.dropped + snapshot.rejected_total
+
+
 def test_only_the_newest_frame_is_kept_while_the_model_is_busy(harness_factory) -> None:
     harness = harness_factory(qos_reliability="reliable", publish_debug_image=False)
     publisher = harness.publisher(Image, "image")
@@ -359,8 +373,9 @@ def test_only_the_newest_frame_is_kept_while_the_model_is_busy(harness_factory) 
     wait_for(lambda: harness.node.statistics.snapshot().received == 6, "all frames to arrive")
     release.set()
     wait_for(lambda: (105, 12345) in harness.junctions, "the newest frame's answer")
-    time.sleep(0.2)  # would let a wrongly queued frame through
-    assert sorted(harness.junctions) == [(100, 12345), (105, 12345)]
+    # Done once every frame received is processed or dropped: a queued frame would be processed first.
+    wait_for(lambda: _idle(harness.node.statistics.snapshot()), "the node to finish its frames")
+    assert list(harness.junctions) == [(100, 12345), (105, 12345)]  # in order of arrival: the newest last
     snapshot = harness.node.statistics.snapshot()
     assert snapshot.dropped == 4 and snapshot.processed == 2
 
@@ -455,8 +470,8 @@ def test_diagnostics_report_rates_latency_model_and_device(harness_factory, tiny
     publisher = harness.publisher(Image, "image")
     for index in range(3):
         harness.send(publisher, camera.frame_message(index, 120, 120, "bgr8", 0, None))
-    values = harness.latest_diagnostics(newer_than=len(harness.diagnostics))
-    status = harness.diagnostics[-1]
+    status = harness.diagnostics_when(lambda v: v["frames_processed"] == "3", "the third frame counted")
+    values = diagnostic_values(status)
     assert status.name == "/labcl_node: parking slot detection" and status.hardware_id == "cpu"
     assert values["model"] == str(tiny_checkpoint) and values["device"] == "cpu"
     assert values["frames_received"] == values["frames_processed"] == "3" and values["frames_dropped"] == "0"
@@ -465,6 +480,16 @@ def test_diagnostics_report_rates_latency_model_and_device(harness_factory, tiny
                 "detect_median_ms", "detect_p95_ms"):
         assert float(values[key]) >= 0.0, key
     assert float(values["latency_p95_ms"]) >= float(values["latency_median_ms"]) > 0.0
+
+
+def test_destroying_the_node_ends_its_worker(context, tiny_checkpoint) -> None:
+    """What lets the node exit at once on Ctrl-C: the worker waiting for a frame wakes and ends
+    (one left waiting would hold every exit for destroy_node's join timeout)."""
+    node = LabclNode(context=context, parameter_overrides=[Parameter("model_path", value=str(tiny_checkpoint))])
+    worker = node._worker
+    assert worker.is_alive()
+    node.destroy_node()
+    assert not worker.is_alive()
 
 
 def test_missing_or_corrupt_model_stops_the_node_at_start(context, tmp_path) -> None:

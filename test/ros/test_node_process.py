@@ -20,8 +20,10 @@ from labcl_ros.imaging import encode_raw
 from labcl_ros.ros.messages import byte_array, cloud_points
 
 pytestmark = pytest.mark.slow
-DEADLINE_S = 30.0  # start-up includes importing torch; only for failing instead of hanging
-EXIT_WITHIN_S = 5.0
+DEADLINE_S = 120.0  # start-up includes importing torch; only for failing instead of hanging
+# Only for a node that ignores the signal (it would hang for ever): a busy machine takes seconds to
+# exit. That the worker does not hold the exit is test_node.py's test_destroying_the_node_ends_its_worker.
+EXIT_WITHIN_S = 60.0
 
 
 def _frame(index: int) -> Image:
