@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-import re
 import shutil
 import signal
 import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +15,7 @@ from labcl_ros.bag.writer import BagWriter
 from labcl_ros.tools.replay import main
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
+SUBPROCESS_TIMEOUT_S = 180.0  # importing torch on a busy machine; only for failing instead of hanging
 PARAMS = """\
 labcl_node:
   ros__parameters:
@@ -120,14 +118,14 @@ def test_broken_input_keeps_the_frames_and_says_so(tmp_path: Path, bag_of, tiny_
 
 
 @pytest.fixture(scope="module")
-def long_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """3000 small frames: long enough that a signal lands mid-run."""
-    source = tmp_path_factory.mktemp("long") / "long"
+def five_batch_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Five batches (of replay's default 8) of small frames."""
+    source = tmp_path_factory.mktemp("five_batches") / "five_batches"
     with BagWriter(source, "mcap") as bag:
         types = bag.typestore.types
         bag.add_topic("/image", "sensor_msgs/msg/Image")
         pixels = np.zeros(48 * 48 * 3, np.uint8)
-        for k in range(3000):
+        for k in range(5 * 8):
             header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=k, nanosec=0),
                                                   frame_id="cam")
             message = types["sensor_msgs/msg/Image"](header=header, height=48, width=48, encoding="bgr8",
@@ -137,18 +135,26 @@ def long_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.mark.parametrize("signum,code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
-def test_a_signal_leaves_no_half_bag(tmp_path: Path, long_bag: Path, tiny_checkpoint: Path, signum: int,
-                                     code: int) -> None:
+def test_a_signal_leaves_no_half_bag(tmp_path: Path, five_batch_bag: Path, tiny_checkpoint: Path, forward_gate,
+                                     signum: int, code: int) -> None:
+    """The signal lands while the third batch is inside the model (held there by the test), two
+    written: that batch finishes, replay stops before the next and leaves nothing behind."""
+    gate = forward_gate("replay")
+    gate.allow(2)
     out = tmp_path / "out"
-    process = subprocess.Popen([sys.executable, "-m", "labcl_ros.tools.replay", str(long_bag), "--out", str(out),
-                                "--model", str(tiny_checkpoint), "--no-progress"],
+    process = subprocess.Popen(gate.command(["-m", "labcl_ros.tools.replay", str(five_batch_bag), "--out", str(out),
+                                             "--model", str(tiny_checkpoint), "--no-progress"]),
                                stderr=subprocess.PIPE, text=True, cwd=REPO_ROOT)
-    deadline = time.monotonic() + 120
-    # The staging folder appears once the model is loaded, while frames are being written.
-    while not list(tmp_path.glob(".out.partial-*")) and process.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    process.send_signal(signum)
-    _, err = process.communicate(timeout=60)
+    try:
+        assert gate.wait_entered(3, SUBPROCESS_TIMEOUT_S) and process.poll() is None, process.poll()
+        assert list(tmp_path.glob(".out.partial-*")), "the replay writes into a staging folder"
+        process.send_signal(signum)
+        gate.release()
+        _, err = process.communicate(timeout=SUBPROCESS_TIMEOUT_S)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
     assert process.returncode == code, err
-    assert re.search(rf"{signal.Signals(signum).name} after \d+ frames: interrupted; no output bag was written", err)
+    assert f"{signal.Signals(signum).name} after 24 frames: interrupted; no output bag was written" in err, err
     assert list(tmp_path.iterdir()) == []
