@@ -189,7 +189,7 @@ def message_building(detector: Detector, image: np.ndarray, runs: int, warmup: i
 
 NODE_NAMESPACE = "/labcl_bench"
 NODE_START_TIMEOUT_S = 120.0
-NODE_ANSWER_TIMEOUT_S = 10.0
+NODE_ANSWER_TIMEOUT_S = 60.0  # per frame, on a busy machine; each wait ends with the answer
 
 
 def node_available() -> bool:

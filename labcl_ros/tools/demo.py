@@ -59,8 +59,10 @@ DEMO_SEED = 2026  # not the training seed: the demo's scenes are new to the ship
 MARKER = ".labcl_demo"  # marks a folder the demo made, so a rerun may replace it
 JUNCTIONS_TOPIC, SLOTS_TOPIC, DEBUG_TOPIC = "junctions", "slots", "debug_image"
 NODE_START_TIMEOUT_S = 180.0  # model load and DDS discovery on a busy machine
-ANSWER_TIMEOUT_S = 10.0  # after the last frame, how long to wait for the node's last answers
-DEBUG_IMAGE_TIMEOUT_S = 3.0  # and then for the debug images of the answered frames
+# After the last frame, at most how long to wait for its answer (the newest frame is always
+# answered) and then for the debug images of the answered frames; both waits end when they come.
+ANSWER_TIMEOUT_S = 60.0
+DEBUG_IMAGE_TIMEOUT_S = 60.0
 STOP_TIMEOUT_S = 10.0
 PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 

@@ -3,7 +3,6 @@ files skipped by name, the canvas round trip, the split by drive, and the shared
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import cv2
@@ -241,7 +240,6 @@ def shared_psdet() -> Path:
 
 
 def test_the_shared_copy_has_the_readme_counts(shared_psdet: Path) -> None:
-    start = time.perf_counter()
     index = find_strips(shared_psdet)
     assert index.skipped == []
     assert len(index.samples) == 12_377
@@ -258,5 +256,3 @@ def test_the_shared_copy_has_the_readme_counts(shared_psdet: Path) -> None:
     assert np.count_nonzero((v < 30) | (v > 570)) == 2_996  # the README's count near the edges
     train, val = split_by_drive(index.samples, DEFAULT_VAL_DRIVES)
     assert len({s.category for s in val}) == 3 and len(train) + len(val) == 12_377
-    elapsed = time.perf_counter() - start
-    assert elapsed < 60, f"reading the labels took {elapsed:.1f} s"

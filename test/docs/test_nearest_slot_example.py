@@ -29,6 +29,7 @@ from labcl_ros.structures import SHAPE_L, SHAPE_T, SLOT_PARALLEL, SLOT_PERPENDIC
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "nearest_slot.py"
 HEADER = Header(stamp=Time(sec=7, nanosec=250), frame_id="base_link")
+DEADLINE_S = 120.0  # start-up and discovery on a busy machine; only for failing instead of hanging
 
 _spec = importlib.util.spec_from_file_location("labcl_example_nearest_slot", EXAMPLE)
 example = importlib.util.module_from_spec(_spec)
@@ -83,7 +84,7 @@ def test_the_example_runs_as_a_node() -> None:
         publisher = node.create_publisher(PointCloud2, "/example_slots", QoSProfile(depth=5))
         selector = selectors.DefaultSelector()
         selector.register(process.stderr, selectors.EVENT_READ)
-        deadline = time.monotonic() + 30.0
+        deadline = time.monotonic() + DEADLINE_S
         while not any("nearest:" in line for line in lines):
             assert time.monotonic() < deadline and process.poll() is None, "".join(lines)
             if publisher.get_subscription_count() > 0:
@@ -91,7 +92,7 @@ def test_the_example_runs_as_a_node() -> None:
             if selector.select(timeout=0.5):
                 lines.append(process.stderr.readline())
         process.send_signal(signal.SIGINT)
-        assert process.wait(timeout=10) == 0
+        assert process.wait(timeout=DEADLINE_S) == 0
     finally:
         if process.poll() is None:
             process.kill()
