@@ -24,11 +24,16 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import pytest  # noqa: E402
 import torch  # noqa: E402
+from hypothesis import HealthCheck, settings  # noqa: E402
 
 from labcl_ros.model.checkpoint import save_checkpoint  # noqa: E402
 from labcl_ros.model.network import LaBCLNet, ModelConfig  # noqa: E402
 
 torch.set_num_threads(1)
+# Hypothesis's own timing checks (a deadline per example, slow data generation) measure the
+# machine, not the code: off for every property test.
+settings.register_profile("any_speed", deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("any_speed")
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 # Never copied into the repository; tests that read them skip when the folder is absent.
