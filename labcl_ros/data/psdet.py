@@ -199,7 +199,26 @@ def load_strip(sample: StripSample) -> tuple[np.ndarray, np.ndarray]:
     elif (width, height) != (STRIP_WIDTH, STRIP_HEIGHT):
         raise ImageError(f"{sample.image_path}: {width} x {height} px, expected a strip of "
                          f"{STRIP_WIDTH} x {STRIP_HEIGHT} or {HALF_SIZE[0]} x {HALF_SIZE[1]}")
+    if labels_painted(image, points):
+        # A model trained on these would learn the dots, and scoring on them measures nothing.
+        raise ImageError(f"{sample.image_path}: its labels are painted into the image (green dots at the "
+                         "labelled points)")
     return image, points
+
+
+def labels_painted(image_bgr: np.ndarray, points: np.ndarray) -> bool:
+    """True when most labelled points sit on saturated green, the annotation tool's dots: the
+    whole Brick drive of the shared copy shows its labels this way."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(points) == 0:
+        return False
+    u = np.clip(np.round(points[:, 0]).astype(np.int64), 2, image_bgr.shape[1] - 3)
+    v = np.clip(np.round(points[:, 1]).astype(np.int64), 2, image_bgr.shape[0] - 3)
+    offsets = np.arange(-2, 3)
+    patches = image_bgr[v[:, None, None] + offsets[None, :, None], u[:, None, None] + offsets[None, None, :]]
+    blue, green, red = patches.reshape(len(points), -1, 3).astype(np.float64).mean(axis=1).T
+    dotted = (green > 150) & (green - np.maximum(blue, red) > 60)
+    return bool(dotted.mean() >= 0.5)
 
 
 def load_strips(samples: Sequence[StripSample]
