@@ -18,6 +18,7 @@ from labcl_ros.data.psdet import (
     StripSample,
     find_strips,
     from_canvas,
+    labels_painted,
     load_strip,
     load_strips,
     read_strip_label,
@@ -256,3 +257,20 @@ def test_the_shared_copy_has_the_readme_counts(shared_psdet: Path) -> None:
     assert np.count_nonzero((v < 30) | (v > 570)) == 2_996  # the README's count near the edges
     train, val = split_by_drive(index.samples, DEFAULT_VAL_DRIVES)
     assert len({s.category for s in val}) == 3 and len(train) + len(val) == 12_377
+
+
+def test_strips_with_their_labels_painted_in_are_skipped_by_name(tmp_path: Path) -> None:
+    folder = tmp_path / "Brick" / "drive_R"
+    points = [(60, 100), (60, 300), (70, 450)]
+    write_strip(folder / "000000.jpg", tmp_path / "Brick" / "drive_R_xml" / "000000.xml", points, half=False)
+    image = cv2.imread(str(folder / "000000.jpg"))
+    assert not labels_painted(image, np.array(points, dtype=float))
+    for x, y in points:  # the annotation tool's dots, as in the shared copy's Brick drive
+        cv2.circle(image, (x, y), 3, (0, 255, 0), -1)
+    assert labels_painted(image, np.array(points, dtype=float))
+    assert cv2.imwrite(str(folder / "000001.jpg"), image)
+    (tmp_path / "Brick" / "drive_R_xml" / "000001.xml").write_text(label_xml(points))
+    loaded, skipped = load_strips(find_strips(tmp_path).samples)
+    assert [sample.image_path.name for sample, _, _ in loaded] == ["000000.jpg"]
+    assert len(skipped) == 1 and "000001.jpg" in skipped[0] and "painted" in skipped[0]
+    assert not labels_painted(image, np.zeros((0, 2)))
