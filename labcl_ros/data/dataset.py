@@ -8,8 +8,10 @@ of images with labels beside them. A bad or missing file is reported by name and
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import cv2
 import numpy as np
@@ -18,6 +20,8 @@ from labcl_ros.data.labels import GroundTruth, LabelError, read_label
 from labcl_ros.structures import SHAPE_UNKNOWN, Junctions
 
 LOG = logging.getLogger(__name__)
+S = TypeVar("S")  # a sample description
+L = TypeVar("L")  # its labels
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
 SPLIT_DIRS = {"training": ("training",), "testing": ("testing", "all")}
 
@@ -92,18 +96,23 @@ def load_sample(sample: Sample) -> tuple[np.ndarray, GroundTruth]:
     return image, read_label(sample.label_path, (width, height))
 
 
-def load_samples(samples: list[Sample]) -> tuple[list[tuple[Sample, np.ndarray, GroundTruth]], list[str]]:
-    """Load many samples, keeping the good ones and reporting the bad ones by name."""
+def load_each(samples: Sequence[S], load: Callable[[S], tuple[np.ndarray, L]]
+              ) -> tuple[list[tuple[S, np.ndarray, L]], list[str]]:
+    """Load many samples with `load`, keeping the good ones and reporting the bad ones by name."""
     loaded, skipped = [], []
     for sample in samples:
         try:
-            image, truth = load_sample(sample)
+            image, truth = load(sample)
         except (ImageError, LabelError) as exc:
             LOG.warning("skipped %s", exc)
             skipped.append(str(exc))
             continue
         loaded.append((sample, image, truth))
     return loaded, skipped
+
+
+def load_samples(samples: Sequence[Sample]) -> tuple[list[tuple[Sample, np.ndarray, GroundTruth]], list[str]]:
+    return load_each(samples, load_sample)
 
 
 @dataclass

@@ -30,7 +30,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from labcl_ros.data.dataset import IMAGE_SUFFIXES, ImageError, read_image
+from labcl_ros.data.dataset import IMAGE_SUFFIXES, ImageError, load_each, read_image
 from labcl_ros.data.labels import GroundTruth, LabelError
 from labcl_ros.structures import SHAPE_UNKNOWN, Junctions
 
@@ -224,16 +224,7 @@ def labels_painted(image_bgr: np.ndarray, points: np.ndarray) -> bool:
 def load_strips(samples: Sequence[StripSample]
                 ) -> tuple[list[tuple[StripSample, np.ndarray, np.ndarray]], list[str]]:
     """Load many strips, keeping the good ones and reporting the bad ones by name."""
-    loaded, skipped = [], []
-    for sample in samples:
-        try:
-            image, points = load_strip(sample)
-        except (ImageError, LabelError) as exc:
-            LOG.warning("skipped %s", exc)
-            skipped.append(str(exc))
-            continue
-        loaded.append((sample, image, points))
-    return loaded, skipped
+    return load_each(samples, load_strip)
 
 
 def strip_offset(side: str) -> int:
