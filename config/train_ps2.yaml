@@ -33,7 +33,7 @@ loss:
   hard_negative_fraction: 0.02
   bank_size: 256
   background_anchors: null
-  denominator: bcl           # BCL's form (the paper's code base); 'printed' keeps the anchor's own term
+  denominator: bcl           # BCL's form (LaB-CL's balanced loss is BCL's); 'printed' keeps the anchor's own term
 augment:
   rotation_deg: 180.0
   crop_scale: [0.7, 1.0]
