@@ -12,11 +12,13 @@ import pytest
 
 from labcl_ros.config import ConfigError, DetectorConfig
 from labcl_ros.data.labels import label_dict, prediction_dict, read_label, write_json
+from labcl_ros.detector import default_model_path
 from labcl_ros.structures import SHAPE_T, Junctions, Slots
 from labcl_ros.tools.eval import load_detector_params, main
 
 PX = 1.0 / 600.0
-SHIPPED_MODEL = Path(__file__).resolve().parents[2] / "labcl_ros" / "models" / "labcl_light_synth.pt"
+SHIPPED_MODEL = default_model_path()
+DEFAULT_THRESHOLD = DetectorConfig().decode.score_threshold
 
 
 def junctions(points: list[tuple[float, float, float, float]]) -> Junctions:
@@ -102,7 +104,7 @@ def test_gt_pred_end_to_end_with_categories_and_skipped_files(tmp_path: Path, ca
 
 
 def test_gt_pred_scores_every_prediction_without_a_threshold(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    """A foreign detector's scores need not live on the shipped model's scale (0.98)."""
+    """A foreign detector's scores need not live on the shipped model's scale."""
     data, pred, out = tmp_path / "ps", tmp_path / "pred", tmp_path / "out"
     make_dataset(data, {"indoor": ["i1", "i2"]})
     write_prediction(pred, "i1", [(150, 200, 0, 0.3), (150, 360, 0, 0.55)], [(0, 1)], [0.3])
@@ -171,7 +173,8 @@ def test_detect_and_score_end_to_end_with_a_tiny_checkpoint(tmp_path: Path, tiny
     printed = capsys.readouterr().out
     assert "junctions  precision" in printed and "slots      precision" in printed
 
-    assert "operating threshold: score >= 0.98 (decode.score_threshold of the default detector config)" in printed
+    assert (f"operating threshold: score >= {DEFAULT_THRESHOLD:g} (decode.score_threshold of the default detector "
+            "config)") in printed
     assert summary["threshold_source"].startswith("decode.score_threshold")
 
     # Scoring the written predictions at the same threshold reproduces the numbers.
@@ -340,7 +343,7 @@ def test_psdet_with_the_shipped_model_prints_rows_per_drive_and_a_consistent_sum
     assert main(["--psdet", str(root), "--checkpoint", str(SHIPPED_MODEL), "--drives", "Oblique/d_R", "Grass/g_L",
                  "--device", "cpu", "--out", str(out), "--batch-size", "2"]) == 0
     printed = capsys.readouterr().out
-    assert "operating threshold: score >= 0.98" in printed
+    assert f"operating threshold: score >= {DEFAULT_THRESHOLD:g}" in printed
     assert "position-only junctions" in printed and "within 10 px" in printed
     assert "within 30 px of the top or bottom edge" in printed
     rows = psdet_rows(printed)
@@ -348,7 +351,7 @@ def test_psdet_with_the_shipped_model_prints_rows_per_drive_and_a_consistent_sum
     assert rows["Oblique/d_R"][1:3] == ["3", "5"] and rows["Grass/g_L"][1:3] == ["2", "2"]
     assert rows["overall"][1:3] == ["5", "7"]
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["mode"] == "psdet" and summary["threshold"] == 0.98
+    assert summary["mode"] == "psdet" and summary["threshold"] == DEFAULT_THRESHOLD
     assert summary["drives"] == ["Grass/g_L", "Oblique/d_R"]
     overall, groups = summary["overall"], summary["groups"]
     assert overall["images"] == 5 and overall["labels"] == 7 and overall["excluded_labels"] == 2
