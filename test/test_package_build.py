@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from labcl_ros.detector import DEFAULT_MODEL_NAME
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
@@ -111,7 +113,7 @@ def test_pip_install_ships_the_model_as_package_data(tmp_path) -> None:
         if (REPO_ROOT / name).is_file():
             (source / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(REPO_ROOT / name, source / name)
-    (source / "labcl_ros" / "models" / "labcl_light_synth.pt").write_bytes(b"stand-in")
+    (source / "labcl_ros" / "models" / DEFAULT_MODEL_NAME).write_bytes(b"stand-in")
     target = tmp_path / "site"
     result = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-build-isolation", "--no-index",
                              "--quiet", "--target", str(target), str(source)],
