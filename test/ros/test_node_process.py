@@ -13,7 +13,7 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, PointCloud2
 
 from labcl_ros.imaging import encode_raw
@@ -64,14 +64,29 @@ def test_installed_node_answers_and_stops_on_signal(colcon_install: Path, instal
                 executor.spin_once(timeout_sec=0.05)
             return True
 
-        # The node resubscribes once it sees our reliable publisher; send until the first answer.
-        started, index = time.monotonic(), 0
-        while True:
-            publisher.publish(_frame(index))
-            index += 1
-            if spin_until(lambda: answers, 0.5):
-                break
-            assert time.monotonic() - started < DEADLINE_S, "labcl_node never answered"
+        index = 0
+
+        def publish_until_answered() -> None:
+            """A new frame every half second until one of them is answered."""
+            nonlocal index
+            first, started = index, time.monotonic()
+            while True:
+                publisher.publish(_frame(index))
+                index += 1
+                if spin_until(lambda: any(stamp >= 500 + first for stamp in answers), 0.5):
+                    return
+                assert time.monotonic() - started < DEADLINE_S, "labcl_node never answered"
+
+        def subscribed_reliable() -> bool:
+            return any(info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                       for info in node.get_subscriptions_info_by_topic(publisher.topic_name))
+
+        # The node may answer on its first (best-effort) subscription, then resubscribe reliable to
+        # follow us, losing a frame sent meanwhile: once an answer has come through the reliable
+        # subscription, none is lost.
+        publish_until_answered()
+        assert spin_until(subscribed_reliable, DEADLINE_S), "labcl_node did not follow our reliable publisher"
+        publish_until_answered()
         for _ in range(2):
             publisher.publish(_frame(index))
             assert spin_until(lambda i=index: 500 + i in answers, DEADLINE_S), f"frame {index} not answered"
