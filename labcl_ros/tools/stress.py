@@ -528,7 +528,15 @@ def running_node(options: RunOptions, compressed: bool | None = None, namespace:
     node.start()
     driver = Driver(namespace, compressed=compressed, reliable=options.reliable, depth=depth)
     try:
-        wait_until_answering(node, driver, good_message(scene_image(options.size), compressed), options.startup_timeout)
+        message = good_message(scene_image(options.size), compressed)
+        wait_until_answering(node, driver, message, options.startup_timeout)
+        if options.reliable:
+            # The node may have answered on its first (best-effort) subscription and resubscribe
+            # to follow us, losing a frame sent meanwhile: wait for that, then for an answer
+            # through the reliable subscription.
+            driver.wait_for(lambda: driver.latest_diagnostics().get("reliability") == "reliable",
+                            options.startup_timeout)
+            wait_until_answering(node, driver, message, options.startup_timeout)
         yield node, driver
     finally:
         driver.close()

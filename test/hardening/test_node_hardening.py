@@ -80,9 +80,6 @@ def test_overload_drops_old_frames_instead_of_queueing(run_options: RunOptions, 
     run_options.command = gate.command(run_options.command)
     frames = [good_message(scene_image(run_options.size, seed), False) for seed in range(2)]
     with running_node(run_options, depth=BURST + 1) as (node, driver):
-        # The node resubscribes once to follow the reliable publisher; not during the burst.
-        assert driver.wait_for(lambda: driver.latest_diagnostics().get("reliability") == "reliable",
-                               ANSWER_TIMEOUT_S), driver.latest_diagnostics()
         before = driver.latest_diagnostics()
         passes = gate.entered()
         gate.hold()
