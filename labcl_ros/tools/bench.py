@@ -224,7 +224,9 @@ def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, backend:
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     command = [sys.executable, "-m", "labcl_ros.tools.node", "--ros-args", "-p", f"model_path:={choice.checkpoint}",
                "-p", "device:=cpu", "-r", f"image:={topics['image']}", "-r", f"junctions:={topics['junctions']}",
-               "-r", f"slots:={topics['slots']}", "-r", f"/diagnostics:={topics['diagnostics']}"]
+               "-r", f"slots:={topics['slots']}", "-r", f"/diagnostics:={topics['diagnostics']}",
+               # As this publisher: following it would resubscribe once, losing a frame if mid-run.
+               "-p", "qos_reliability:=reliable"]
     if node_backend_parameter():
         command += ["-p", f"backend:={backend}"]
     elif backend != "torch":
