@@ -259,7 +259,7 @@ def spin(node: LabclNode) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # noqa: BLE001 - re-raised unless it is the shutdown itself
-        # A signal shut the context down while a callback ran (the diagnostics timer): its
-        # publish failed on the way out, which is the shutdown, not an error.
+        # A signal shut the context down while a callback ran (the diagnostics timer's publish
+        # fails) or as rclpy set up its next wait: that is the shutdown, not an error.
         if node.context.ok():
             raise
