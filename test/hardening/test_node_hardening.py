@@ -221,10 +221,10 @@ def test_bad_parameters_are_refused_while_frames_flow(shared_node, module_option
     assert values == [0.3, 0.044771278151623496, 10.0 / 600.0, module_options.model]
     assert "perpendicular_max_sq" in refused["slots.perpendicular_min_sq"]
     assert node.alive()
-    # Answering all along: the newest frame streamed meanwhile is answered (nothing supersedes it).
-    assert driver.wait_for(lambda: driver.answered(streamed[-1]), ANSWER_TIMEOUT_S)
-    stamp = driver.publish(frames[0])
-    assert driver.wait_for(lambda: driver.answered(stamp), ANSWER_TIMEOUT_S)
+    # Answering meanwhile, and after all the refusals. Not every frame: the node resubscribes
+    # when the cameras killed before leave the graph, and a frame sent then is lost.
+    assert driver.wait_for(lambda: any(driver.answered(s) for s in streamed), ANSWER_TIMEOUT_S)
+    wait_until_answering(node, driver, frames[0], ANSWER_TIMEOUT_S)
     assert "Traceback" not in node.log()
 
 
