@@ -6,7 +6,7 @@
 #   labcl_train --config config/train_cpu.yaml --out runs/shipped --threads 1 \
 #       --init labcl_ros/models/labcl_light_synth.pt
 # Paths are taken from the working directory (the repository root); ../shared/psdet is the PSDet
-# copy beside the repository. 24 epochs x 250 steps of 8 images (3 views each).
+# copy beside the repository. 20 epochs x 250 steps of 8 images (3 views each).
 model:
   backbone: light
   input_size: 256
@@ -16,7 +16,7 @@ model:
   projector_out: 128
   prototype_hidden: 256
 backbone_weights: null
-epochs: 24
+epochs: 20
 batch_size: 8
 lr: 1.0e-3
 lr_decay_at: [0.8, 0.9]
