@@ -6,14 +6,20 @@ the entrance. The pair is a slot when the two classes agree, and the classes fix
 (a, b) so that the slot lies on the side of n = (b - a) rotated by -90 degrees, PS2.0's
 convention.
 
-`infer_slots` works on all ordered junction pairs at once: one gather and one `arctan2` give
-every pair's three angles, the point shapes and the pair order are table look-ups, and the
-third-point test and the polygons run on the pairs that are slots so far. The tables that only
-depend on the number of junctions are built once per count. Exactly two junctions, a PS2.0
-image's median, are one pair: there is nothing to vectorise over, and numpy's fixed cost per call
-would exceed the whole computation, so that pair is evaluated with scalars by the same rules and
-the same look-up tables. `labcl_bench` times both paths against the per-pair reference
-(`labcl_ros.bench.reference_rules`) at 1 to 30 junctions; tests check that all three agree.
+`infer_slots_vectorised` evaluates every ordered pair at once in a fixed number of numpy calls,
+about 60 whatever the count: the pairs' quantities are rows of one flat buffer (layout below), one
+`arctan2` gives all their angles, one comparison all their tests, and `np.packbits` makes those a
+byte per ordered pair; the bytes of a pair's two orders index a table of what the pair is (no
+slot, or the slot (a, b) with its length class and which ends give a separator). The third-point
+test and the geometry (separators, slanted test, polygon) then run on the slots so far, each slot
+gathering what it needs in one call. The index tables that only depend on the number of junctions
+are built once per count. Exactly two junctions, a PS2.0 image's median, are one pair: there is
+nothing to vectorise over, and numpy's fixed cost per call would exceed the whole computation, so
+that pair is evaluated with scalars by the same rules and the same look-up tables. Every path
+keeps the reference's order of floating-point operations, so the tests compare the same values
+(but for numpy's arctan2, which can differ from math.atan2 in the last bit). `labcl_bench` times
+`infer_slots` against the per-pair reference (`labcl_ros.bench.reference_rules`) at 1 to 30
+junctions; tests check that all three agree.
 """
 
 from __future__ import annotations
@@ -75,9 +81,8 @@ _BRIDGE_BIT, _UP_BIT, _DOWN_BIT, _L_BIT = 128, 64, 32, 1
 _ORDER_BY_SHAPES = np.array([[_pair_order_rule(i, j) for j in range(6)] for i in range(6)], dtype=np.int8)
 _SHAPE_BY_KEY = np.array([_point_shape_rule(not key & _L_BIT, bool(key & _BRIDGE_BIT), bool(key & _UP_BIT),
                                             bool(key & _DOWN_BIT)) for key in range(256)], dtype=np.int64)
-_ORDER_BY_KEYS = _ORDER_BY_SHAPES[_SHAPE_BY_KEY[:, None], _SHAPE_BY_KEY[None, :]]
 _ORDER_ROWS = _ORDER_BY_SHAPES.tolist()  # the scalar path's copy
-for _table in (_ORDER_BY_SHAPES, _SHAPE_BY_KEY, _ORDER_BY_KEYS):
+for _table in (_ORDER_BY_SHAPES, _SHAPE_BY_KEY):
     _table.setflags(write=False)
 
 
@@ -118,69 +123,6 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return np.divide(v, norm, out=np.zeros_like(v), where=norm > 0)
 
 
-@dataclass(frozen=True)
-class _PairTables:
-    """Index tables of the N (N - 1) ordered pairs of N junctions, interleaved: pair 2p is
-    (i, j) and 2p + 1 is (j, i) for the p-th i < j in row-major order, the reference's order."""
-
-    src: np.ndarray  # (L,) the junction a pair is seen from
-    src3: np.ndarray  # (3, L) src for each of the three angles
-    rev: np.ndarray  # (L,) the same pair the other way round
-    ends: np.ndarray  # (2, L) src and dst
-    ends_xy: np.ndarray  # (2, 2, L) where x then y of src and dst sit in c = [x, y]
-    # (c[plus] - c[minus]) * _SIGNS: arctan2's y and x arguments of the along, up and down angles.
-    plus: np.ndarray  # (2, 3, L) where x or y of dst sit in c
-    minus: np.ndarray  # (2, 3, L) the same of src
-    # The ordered pairs (src, k) and (k, dst) for every other junction k, for the third-point test.
-    via: np.ndarray  # (L, 2, N - 2)
-
-
-def _build_tables(n: int) -> _PairTables:
-    i, j = np.triu_indices(n, 1)
-    src = np.stack((i, j), axis=1).reshape(-1)
-    dst = np.stack((j, i), axis=1).reshape(-1)
-    count = len(src)
-    index = np.zeros((n, n), dtype=np.intp)
-    index[src, dst] = np.arange(count)
-    others = np.arange(n)[None, :].repeat(count, axis=0)
-    others = others[(others != src[:, None]) & (others != dst[:, None])].reshape(count, n - 2)
-    tables = _PairTables(
-        src=src, src3=np.stack((src, src, src)), rev=np.arange(count) ^ 1, ends=np.stack((src, dst)),
-        ends_xy=np.stack((np.stack((src, dst)), np.stack((src, dst)) + n)),
-        # along = atan2(vy, vx), up = atan2(-vx, vy), down = atan2(vx, -vy), v = xy[dst] - xy[src].
-        plus=np.array([[dst + n, dst, dst], [dst, dst + n, dst + n]]),
-        minus=np.array([[src + n, src, src], [src, src + n, src + n]]),
-        via=np.stack((index[src[:, None], others], index[others, dst[:, None]]), axis=1))
-    for table in vars(tables).values():
-        table.setflags(write=False)
-    return tables
-
-
-_cached_tables = lru_cache(maxsize=None)(_build_tables)
-_CACHED_UP_TO = 32  # 6 MB of tables for all counts up to 32; larger counts build theirs per call
-
-
-def _pair_tables(n: int) -> _PairTables:
-    return _cached_tables(n) if n <= _CACHED_UP_TO else _build_tables(n)
-
-
-def _length_edges(config: SlotConfig) -> np.ndarray | None:
-    """Bin edges that sort a squared length into 0 short, 1 perpendicular, 2 between, 3 parallel,
-    4 long (`np.searchsorted(..., side="right")`, both ranges closed); None when they overlap."""
-    lo_1, lo_2 = config.perpendicular_min_sq, config.parallel_min_sq
-    hi_1, hi_2 = math.nextafter(config.perpendicular_max_sq, math.inf), math.nextafter(config.parallel_max_sq, math.inf)
-    return np.array([lo_1, hi_1, lo_2, hi_2]) if lo_1 <= hi_1 <= lo_2 <= hi_2 else None
-
-
-# Length classes of `_length_edges`; the slot kind of the two ranges is class // 2.
-_SHORT, _PERPENDICULAR, _BETWEEN, _PARALLEL, _LONG = range(5)
-assert (_PERPENDICULAR // 2, _PARALLEL // 2) == (SLOT_PERPENDICULAR, SLOT_PARALLEL)
-# Whether ordered pair (i, j) is a slot (i, j), by its length class and its two ends' keys.
-_SLOT_BY_LENGTH_KEYS = (np.isin(np.arange(5), (_PERPENDICULAR, _PARALLEL))[:, None, None]
-                        & (_ORDER_BY_KEYS > 0)[None])
-_SLOT_BY_LENGTH_KEYS.setflags(write=False)
-
-
 def infer_slots(junctions: Junctions, config: SlotConfig, metres_per_unit: float = 10.0) -> Slots:
     """Slots among `junctions` (normalised coordinates). `metres_per_unit` converts the slot
     depths to normalised units (PS2.0: the 600 px image spans 10 m)."""
@@ -197,87 +139,239 @@ def slot_path(count: int) -> str:
     return "none (fewer than 2)" if count < 2 else "scalar (one pair)" if count == 2 else "vectorised"
 
 
+# The vectorised path. Every ordered pair of junctions is a column of one flat float buffer whose
+# rows (blocks of L = N (N - 1) values) hold the pair's quantities; pair 2p is (i, j) and 2p + 1
+# is (j, i) for the p-th i < j in row-major order, the reference's order. numpy costs about the
+# same per call for 6 values as for 600, so the rows are laid out for few calls: each step below
+# is one call over a contiguous run of rows, and the rows one step reads are the ones an earlier
+# step wrote next to each other.
+#
+#   rows  0-7   v' = (vx, vy, vy, vx), e = (ex, ey), (ds, ds)   v = xy[dst] - xy[src], e = v / |v|
+#   rows  8-15  minus rows 0-7 (-vx as the reference's -vx: -0 for +0, which arctan2 tells apart)
+#   rows 16-37  gathered: d_src x4, d_dst, 0 (rows 16-21, replaced in place by the angles of rows
+#               38-43 minus them), xy[dst] and xy[src] as v' needs them, cos and sin of d_src and
+#               d_dst, the two scores, shape_src, 1
+#   rows 38-43  arctan2: along, up, down, normal (twice), shape (atan(shape_src), 0 only for a T)
+#
+# Rows 14-21 are then compared at once, one bit each for: ds >= min (as -ds < nextafter(-min)),
+# ds > max, bridge, up, down, valid_src, valid_dst, T; even columns with the perpendicular range,
+# odd ones with the parallel range. np.packbits makes that a byte per ordered pair, and the two
+# bytes of pairs 2p and 2p + 1 read as one uint16 index the table of what the unordered pair is.
+_NOT_SHORT, _LONG, _BRIDGE, _UP, _DOWN, _VALID_SRC, _VALID_DST, _IS_T = 128, 64, 32, 16, 8, 4, 2, 1
+_V, _E, _DS, _NEG, _TESTS, _DIRS, _DST, _SRC, _OWN, _SCORE, _SHAPE, _ONE, _ANGLES, _ROWS = (
+    0, 4, 6, 8, 14, 16, 22, 26, 30, 34, 36, 37, 38, 44)
+_GATHERED = slice(_DIRS, _ANGLES)
+# arctan2's y then x arguments: along (vy, vx), up (-vx, vy), down (vx, -vy), normal (-ex, ey) twice,
+# shape (shape_src, 1).
+_ARGUMENT_ROWS = np.array([_V + 1, _NEG + _V, _V, _NEG + _E, _NEG + _E, _SHAPE,
+                           _V, _V + 1, _NEG + _V + 1, _E + 1, _E + 1, _ONE])
+_U2 = np.dtype("<u2")
+
+
+def _slot_codes() -> np.ndarray:
+    """(65536, 2) codes of ordered pairs (2p, 2p + 1) by their key bytes k(2p) + 256 k(2p + 1): 0
+    for no slot, else 1 + 4 (parallel) + 2 valid_a + valid_b of the slot (a, b) that pair is."""
+    key = np.arange(256)
+    shape = np.array([_point_shape_rule(bool(k & _IS_T), bool(k & _BRIDGE), bool(k & _UP), bool(k & _DOWN))
+                      for k in range(256)])
+    fwd, rev = key[None, :], key[:, None]
+    order = _ORDER_BY_SHAPES[shape[fwd], shape[rev]]
+    perpendicular = (fwd & (_NOT_SHORT | _LONG)) == _NOT_SHORT  # the perpendicular range first, as the reference
+    parallel = (rev & (_NOT_SHORT | _LONG)) == _NOT_SHORT
+    base = np.where(perpendicular, 1, np.where(parallel, 5, 0))
+
+    def code(byte: np.ndarray) -> np.ndarray:
+        return base + ((byte & _VALID_SRC) > 0) * 2 + ((byte & _VALID_DST) > 0)
+    codes = np.stack((np.where((order > 0) & (base > 0), code(fwd), 0),
+                      np.where((order < 0) & (base > 0), code(rev), 0)), axis=-1)
+    return codes.astype(np.intp).reshape(65536, 2)
+
+
+def _separator_rows(code: int) -> tuple[tuple[int, int], tuple[int, int]]:
+    """Rows of (x, y) of the separators of a and b for a slot code: a junction pointing into the
+    slot side gives its own; an end without one borrows its partner's; with neither both run along
+    the entrance normal (ey, -ex)."""
+    valid_a, valid_b = (code - 1) >> 1 & 1, (code - 1) & 1
+    own_a, own_b, normal = (_OWN, _OWN + 1), (_OWN + 2, _OWN + 3), (_E + 1, _NEG + _E)
+    return (own_a if valid_a else own_b if valid_b else normal), (own_b if valid_b else own_a if valid_a else normal)
+
+
+# Per slot code, the rows a slot's geometry gathers: a, b, then b, a (the far corners' bases), the
+# separators of b and a, the two scores and the normal's angle.
+_GEOMETRY_ROWS = np.zeros((9, 15), dtype=np.intp)
+for _code in range(1, 9):
+    _sa, _sb = _separator_rows(_code)
+    _GEOMETRY_ROWS[_code] = (_SRC, _SRC + 1, _DST, _DST + 1, _DST, _DST + 1, _SRC, _SRC + 1, *_sb, *_sa,
+                             _SCORE, _SCORE + 1, _ANGLES + 3)
+_SLOT_CODES = _slot_codes()
+_KIND_BY_CODE = np.array([0, 0, 0, 0, 0, 1, 1, 1, 1], dtype=np.int64)  # perpendicular, parallel by length
+for _table in (_ARGUMENT_ROWS, _GEOMETRY_ROWS, _SLOT_CODES, _KIND_BY_CODE):
+    _table.setflags(write=False)
+_PI_0D, _TWO_PI_0D = np.array(math.pi), np.array(_TWO_PI)
+_ZERO_ONE = np.array([0.0, 1.0])
+
+
+class _PairTables:
+    """Index tables of the ordered pairs of N junctions (see the row layout above)."""
+
+    def __init__(self, n: int) -> None:
+        i, j = np.triu_indices(n, 1)
+        src, dst = np.stack((i, j), axis=1).reshape(-1), np.stack((j, i), axis=1).reshape(-1)
+        count = len(src)
+        # c = [x, y, d, shape, cos d, sin d, score], N each, then the constants 0 and 1
+        x, y, d, shape, cos, sin, score, zero, one = (k * n for k in range(9))
+        self.count = count
+        self.ends = np.stack((src, dst))
+        self.gather = np.concatenate((
+            d + src, d + src, d + src, d + src, d + dst, np.full(count, zero),
+            x + dst, y + dst, y + dst, x + dst, x + src, y + src, y + src, x + src,
+            cos + src, sin + src, cos + dst, sin + dst, score + src, score + dst, shape + src, np.full(count, one)))
+        self.geometry = (_GEOMETRY_ROWS * count).T.copy()  # (15, 9): gather positions by code
+        if n > 2:
+            # For pair (a, b), the pairs (a, k) then (k, b) of every other junction k.
+            index = np.zeros((n, n), dtype=np.intp)
+            index[src, dst] = np.arange(count)
+            others = np.arange(n)[None, :].repeat(count, axis=0)
+            others = others[(others != src[:, None]) & (others != dst[:, None])].reshape(count, n - 2)
+            self.via = np.concatenate((index[src[:, None], others], index[others, dst[:, None]]), axis=1)
+        for table in vars(self).values():
+            if isinstance(table, np.ndarray):
+                table.setflags(write=False)
+        self.thresholds: dict[tuple, np.ndarray] = {}
+
+    def compare_thresholds(self, key: tuple) -> np.ndarray:
+        """What rows 14-21 are compared with (`<`) for `_SlotConstants.key`."""
+        thresholds = self.thresholds.get(key)
+        if thresholds is None:
+            half = self.count // 2
+            lo_1, hi_1, lo_2, hi_2, bridge, separator = key[:6]
+            thresholds = np.concatenate(
+                [np.tile([math.nextafter(-lo_1, math.inf), math.nextafter(-lo_2, math.inf)], half),
+                 np.tile([-hi_1, -hi_2], half)]
+                + [np.full(self.count, value) for value in (bridge, separator, separator, separator, separator, 0.1)])
+            thresholds.setflags(write=False)
+            if len(self.thresholds) >= 8:
+                self.thresholds.clear()
+            self.thresholds[key] = thresholds
+        return thresholds
+
+
+_cached_tables = lru_cache(maxsize=None)(_PairTables)
+_CACHED_UP_TO = 32  # about 7 MB of tables for all counts up to 32; larger counts build theirs per call
+
+
+def _pair_tables(n: int) -> _PairTables:
+    return _cached_tables(n) if n <= _CACHED_UP_TO else _PairTables(n)
+
+
+@dataclass(frozen=True)
+class _SlotConstants:
+    key: tuple  # the configuration values the comparison thresholds depend on
+    third_point_dot: np.ndarray
+    slanted_angle: np.ndarray
+    depths: np.ndarray  # perpendicular, parallel, slanted, in normalised units
+    cancel: bool  # whether two separators can cancel (see infer_slots_vectorised)
+
+
+_constants_cache: dict[tuple, _SlotConstants] = {}
+
+
+def _slot_constants(config: SlotConfig, metres_per_unit: float) -> _SlotConstants:
+    key = (config.perpendicular_min_sq, config.perpendicular_max_sq, config.parallel_min_sq, config.parallel_max_sq,
+           config.bridge_angle, config.separator_angle, config.third_point_dot, config.slanted_angle,
+           config.depth_perpendicular_m, config.depth_parallel_m, config.depth_slanted_m, metres_per_unit)
+    constants = _constants_cache.get(key)
+    if constants is None:
+        # Separators cancel when they are opposite (a tolerance above 90 degrees) or both the normal of
+        # a zero-length entrance (minimum length 0).
+        cancel = config.separator_angle > math.pi / 2 or min(config.perpendicular_min_sq, config.parallel_min_sq) <= 0
+        depths = np.array([config.depth_perpendicular_m / metres_per_unit, config.depth_parallel_m / metres_per_unit,
+                           config.depth_slanted_m / metres_per_unit])
+        constants = _SlotConstants(key[:6], np.array(config.third_point_dot), np.array(config.slanted_angle), depths,
+                                   cancel)
+        if len(_constants_cache) >= 64:
+            _constants_cache.clear()
+        _constants_cache[key] = constants
+    return constants
+
+
 def infer_slots_vectorised(junctions: Junctions, config: SlotConfig, metres_per_unit: float = 10.0) -> Slots:
     """`infer_slots` over all ordered pairs at once, for any number of junctions."""
     n = len(junctions)
     if n < 2:
         return Slots.empty()
     t = _pair_tables(n)
-    c = np.concatenate((junctions.x, junctions.y))
-    # Negated, not swapped: x - x is +0 where -(x - x) is -0, and arctan2 tells them apart.
-    args = (c[t.plus] - c[t.minus]) * _SIGNS
-    v = args[:, 0]  # vy, vx of every ordered pair
+    k = _slot_constants(config, metres_per_unit)
+    L = t.count  # noqa: N806
+    d = junctions.direction
+    c = np.concatenate((junctions.x, junctions.y, d, junctions.shape, np.cos(d), np.sin(d), junctions.score, _ZERO_ONE))
+    g = np.empty(_ROWS * L)
+    c.take(t.gather, out=g[_GATHERED.start * L:_GATHERED.stop * L], mode="clip")
+    v = g[_V * L:_E * L]
+    np.subtract(g[_DST * L:_SRC * L], g[_SRC * L:_OWN * L], v)
     squares = v * v
-    dist_sq = squares[1] + squares[0]
-    edges = _length_edges(config)
-    if edges is not None:
-        length = np.searchsorted(edges, dist_sq, side="right")
-    else:  # overlapping ranges: perpendicular first, as the reference
-        length = np.where((dist_sq >= config.perpendicular_min_sq) & (dist_sq <= config.perpendicular_max_sq),
-                          _PERPENDICULAR, np.where((dist_sq >= config.parallel_min_sq)
-                                                   & (dist_sq <= config.parallel_max_sq), _PARALLEL, _SHORT))
-    angles = np.arctan2(args[0], args[1])  # along, up, down
-    tests = (np.abs((angles - junctions.direction[t.src3] + np.pi) % _TWO_PI - np.pi)
-             < np.array([[config.bridge_angle], [config.separator_angle], [config.separator_angle]]))
-    key = np.packbits(tests, axis=0)[0] | (junctions.shape != SHAPE_T).view(np.uint8)[t.src]
-    q = _SLOT_BY_LENGTH_KEYS[length, key, key[t.rev]].nonzero()[0]  # slots so far, in the reference's order
+    ds = g[_DS * L:_NEG * L]
+    np.add(squares[:2 * L], squares[2 * L:], ds)  # dx * dx + dy * dy, twice
+    e = g[_E * L:_DS * L]
+    norm = np.sqrt(ds)
+    if np.count_nonzero(ds) == 2 * L:
+        np.divide(v[:2 * L], norm, e)
+    else:  # coincident junctions: a zero unit vector, as the reference
+        e[...] = 0.0
+        np.divide(v[:2 * L], norm, out=e, where=norm > 0)
+    np.negative(g[:_NEG * L], g[_NEG * L:2 * _NEG * L])  # rows 8-15
+    angles = g[_ANGLES * L:]
+    arguments = g.reshape(_ROWS, L).take(_ARGUMENT_ROWS, axis=0).reshape(-1)
+    np.arctan2(arguments[:6 * L], arguments[6 * L:], angles)
+    tests = g[_DIRS * L:_DST * L]  # angle - direction (the valid tests direction - normal, negated back)
+    np.subtract(angles, tests, tests)
+    valid = tests[3 * L:5 * L]
+    np.negative(valid, valid)
+    _wrapped_abs(tests)
+    bits = np.less(g[_TESTS * L:_DST * L], t.compare_thresholds(k.key)).reshape(8, L)
+    code = _SLOT_CODES.take(np.packbits(bits, axis=0).view(_U2)[0], axis=0).reshape(-1)
+    q = code.nonzero()[0]  # slots so far, in the reference's order
     if len(q) == 0:
         return Slots.empty()
-    norm = np.sqrt(dist_sq)
-    zero = norm == 0
-    unit = np.divide(v, norm, out=np.zeros_like(v), where=~zero) if zero.any() else v / norm  # 0 for 0
     if n > 2:
         # A third junction k on the segment: unit(k - a) . unit(b - k) > third_point_dot.
-        ends = unit[:, t.via[q]]
-        products = ends[:, :, 0] * ends[:, :, 1]
-        q = q[~((products[1] + products[0]) > config.third_point_dot).any(axis=1)]
-        if len(q) == 0:
-            return Slots.empty()
-    return _slots(junctions, c, t.ends[:, q], t.ends_xy[:, :, q], unit[:, q], length[q] // 2, config,
-                  metres_per_unit)
-
-
-def _slots(junctions: Junctions, c: np.ndarray, ends: np.ndarray, ends_xy: np.ndarray, entrance: np.ndarray,
-           kind: np.ndarray, config: SlotConfig, metres_per_unit: float) -> Slots:
-    """Slots with `ends` the rows (a, b), `entrance` the unit vectors b - a as rows (y, x) and
-    `kind` perpendicular or parallel by length.
-
-    A junction whose direction points into the slot side gives its own separator, so slanted
-    slots come out right; an end without one (an L pointing along the entrance) borrows its
-    partner's, and with neither the separators run along the entrance normal."""
-    normal = entrance * _TO_NORMAL  # (ey, -ex): into the slot
-    normal_angle = np.arctan2(normal[1], normal[0])
-    direction = junctions.direction[ends]
-    valid = np.abs((direction - normal_angle + np.pi) % _TWO_PI - np.pi) < config.separator_angle
-    own = np.empty((2,) + direction.shape)
-    np.cos(direction, out=own[0])
-    np.sin(direction, out=own[1])
-    # Rows x, y; columns a's separator, b's.
-    separator = np.where(valid, own, np.where(valid[::-1], own[:, ::-1], normal[:, None]))
-    mean = separator[:, 0] + separator[:, 1]
+        m = n - 2
+        ends = e.reshape(2, L).take(t.via.take(q, axis=0), axis=1)
+        products = ends[:, :, :m] * ends[:, :, m:]
+        dots = products[0] + products[1]
+        keep = (np.maximum.reduce(dots, axis=1) if m > 1 else dots[:, 0]) <= k.third_point_dot
+        if np.count_nonzero(keep) < len(q):
+            q = q[keep]
+            if len(q) == 0:
+                return Slots.empty()
+    code = code.take(q)
+    z = g.take(t.geometry.take(code, axis=1) + q)  # rows of _GEOMETRY_ROWS, a column per slot
+    # The mean of the separators, against the normal: a slanted slot.
+    mean = z[8:10] + z[10:12]
     squares = mean * mean
     mean_norm = np.sqrt(squares[0] + squares[1])
-    # Separators cancel when they are opposite (a tolerance above 90 degrees) or both the normal of
-    # a zero-length entrance (minimum length 0).
-    cancel = config.separator_angle > math.pi / 2 or min(config.perpendicular_min_sq, config.parallel_min_sq) <= 0
-    if cancel and not mean_norm.all():
-        mean = np.divide(mean, mean_norm, out=np.zeros_like(mean), where=mean_norm > 0)  # atan2(0, 0) = 0
+    if k.cancel and np.count_nonzero(mean_norm) < len(q):
+        mean = np.divide(mean, mean_norm, out=np.zeros_like(mean), where=mean_norm > 0)
     else:
         mean = mean / mean_norm
-    slanted = (np.abs((np.arctan2(mean[1], mean[0]) - normal_angle + np.pi) % _TWO_PI - np.pi)
-               > config.slanted_angle)
-    kind[slanted] = SLOT_SLANTED
-    corners = c[ends_xy]  # x, y of a and b
-    far = corners[:, ::-1] + slot_depths(kind, config) / metres_per_unit * separator[:, ::-1]
-    polygon = np.concatenate((corners, far), axis=1).transpose(2, 1, 0)  # a, b, b + d sep_b, a + d sep_a
-    score = junctions.score[ends]
-    return Slots(ends[0], ends[1], np.minimum(score[0], score[1]), kind, polygon)
+    deviation = np.arctan2(mean[1], mean[0])
+    np.subtract(deviation, z[14], deviation)
+    _wrapped_abs(deviation)
+    kind = _KIND_BY_CODE.take(code)
+    kind[deviation > k.slanted_angle] = SLOT_SLANTED
+    far = z[8:12] * k.depths.take(kind)
+    far += z[4:8]
+    ends = t.ends.take(q, axis=1)
+    return Slots(ends[0], ends[1], np.minimum(z[12], z[13]), kind,
+                 np.concatenate((z[:4], far)).T.reshape(-1, 4, 2))
 
 
-_SIGNS = np.array([[[1.0], [-1.0], [1.0]], [[1.0], [1.0], [-1.0]]])  # vy, -vx, vx over vx, vy, -vy
-_TO_NORMAL = np.array([[1.0], [-1.0]])
-for _table in (_SIGNS, _TO_NORMAL):
-    _table.setflags(write=False)
+def _wrapped_abs(diff: np.ndarray) -> None:
+    """`angle_diff` in place from the difference a - b, in the reference's order of operations."""
+    np.add(diff, _PI_0D, diff)
+    np.remainder(diff, _TWO_PI_0D, diff)
+    np.subtract(diff, _PI_0D, diff)
+    np.absolute(diff, diff)
 
 
 def _one_pair(junctions: Junctions, config: SlotConfig, metres_per_unit: float) -> Slots:

@@ -258,3 +258,40 @@ def test_slot_depths_follow_the_kind() -> None:
     kinds = np.array([SLOT_PARALLEL, SLOT_SLANTED, SLOT_PERPENDICULAR, SLOT_PARALLEL])
     np.testing.assert_array_equal(slot_depths(kinds, config), [2.0, 5.5, 4.5, 2.0])
     assert slot_depths(np.zeros(0, np.int64), config).shape == (0,)
+
+
+def _assert_same_slots(actual, expected) -> None:
+    np.testing.assert_array_equal(actual.a, expected.a)
+    np.testing.assert_array_equal(actual.b, expected.b)
+    np.testing.assert_array_equal(actual.kind, expected.kind)
+    np.testing.assert_array_equal(actual.score, expected.score)
+    np.testing.assert_allclose(actual.polygon, expected.polygon, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("count", [3, 4, 8, 33, 41])
+def test_vectorised_path_matches_the_reference_beyond_the_cached_counts(count: int) -> None:
+    """Counts above 32 build their pair tables per call; the slots are the same either way."""
+    from labcl_ros.bench.reference_rules import infer_slots_reference
+    from labcl_ros.bench.stages import slot_row_junctions
+
+    junctions = slot_row_junctions(count, np.random.default_rng(count))
+    expected = infer_slots_reference(junctions, SlotConfig(), PS2_METRES_PER_UNIT)
+    assert len(expected) > 0
+    _assert_same_slots(infer_slots(junctions, SlotConfig(), PS2_METRES_PER_UNIT), expected)
+
+
+def test_unknown_directions_and_other_shape_codes_match_the_reference() -> None:
+    """Position-only junctions (direction NaN, shape unknown) never pair; any shape but T pairs as an L."""
+    from labcl_ros.bench.reference_rules import infer_slots_reference
+    from labcl_ros.structures import SHAPE_UNKNOWN
+
+    junctions, expected_pairs = layout(row((0.25, 0.75), -math.pi / 2, PERPENDICULAR_SPACING, "LTTL"),
+                                       row((0.75, 0.25), math.pi / 2, PERPENDICULAR_SPACING, "TTT"))
+    shape = junctions.shape.copy()
+    shape[0], shape[3] = 7, SHAPE_UNKNOWN  # not T: as an L, like the reference's else
+    direction = junctions.direction.copy()
+    direction[5] = np.nan
+    changed = Junctions(junctions.x, junctions.y, direction, shape, junctions.score)
+    expected = infer_slots_reference(changed, SlotConfig(), PS2_METRES_PER_UNIT)
+    assert {(int(a), int(b)) for a, b in zip(expected.a, expected.b)} == expected_pairs - {(4, 5), (5, 6)}
+    _assert_same_slots(infer_slots(changed, SlotConfig(), PS2_METRES_PER_UNIT), expected)
