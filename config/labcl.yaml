@@ -5,7 +5,7 @@
 labcl_node:
   ros__parameters:
     # Read only (fixed at start).
-    model_path: ""               # checkpoint file; empty: the shipped labcl_ros/models/labcl_light_synth.pt
+    model_path: ""               # checkpoint file; empty: the shipped labcl_ros/models/labcl_light_mixed.pt
     device: auto                 # auto, cpu, cuda or cuda:N
     require_device: false        # true: refuse to start without that device instead of using the CPU
     backend: torch               # torch, or onnx (ONNX Runtime; needs onnx and onnxruntime)
@@ -17,7 +17,7 @@ labcl_node:
     publish_debug_image: false   # publish debug_image (bgr8) with the detections drawn
 
     decode:
-      score_threshold: 0.98      # junction confidence a grid cell needs (chosen for the shipped model)
+      score_threshold: 0.98       # junction confidence a grid cell needs (chosen for the shipped model)
       boundary: 0.05             # drop junctions within this fraction of the image border
       nms_distance: 0.0625       # merge junctions closer than this (fraction of the image)
 

@@ -35,7 +35,7 @@ from labcl_ros.slots import infer_slots, slot_depths
 from labcl_ros.structures import Junctions, Slots
 
 LOG = logging.getLogger(__name__)
-DEFAULT_MODEL_NAME = "labcl_light_synth.pt"
+DEFAULT_MODEL_NAME = "labcl_light_mixed.pt"
 
 
 def default_model_path() -> Path:

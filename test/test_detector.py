@@ -152,7 +152,7 @@ def test_device_names_are_checked() -> None:
 def test_missing_model_names_the_file(tmp_path) -> None:
     with pytest.raises(CheckpointError, match=r"absent\.pt: checkpoint file not found"):
         Detector(tmp_path / "absent.pt")
-    assert default_model_path().name == "labcl_light_synth.pt"
+    assert default_model_path().name == "labcl_light_mixed.pt"
     assert default_model_path().parent.name == "models"
 
 

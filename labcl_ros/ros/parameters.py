@@ -102,7 +102,7 @@ def _detector_specs() -> list[ParameterSpec]:
 
 PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("model_path", "", "Checkpoint file; empty: the shipped model (labcl_ros/models/"
-                  "labcl_light_synth.pt). Read only: restart the node to change it", read_only=True),
+                  "labcl_light_mixed.pt). Read only: restart the node to change it", read_only=True),
     ParameterSpec("device", "auto", "Inference device (cuda[:N] falls back to the CPU with a warning when "
                   "CUDA is missing). Read only", read_only=True, choices=(*DEVICE_CHOICES, "cuda:N")),
     ParameterSpec("require_device", False, "Refuse to start when the device asked for is not available, instead "
