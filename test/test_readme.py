@@ -74,6 +74,8 @@ PATHS = {
     "data_synth": "data/synth",
     "../shared/real_samples": "data/synth",
     "/tmp/synth_2000": "synth_2000",
+    "../shared/psdet": "psdet",  # the PSDet copy beside a clone: a few written strips in its layout
+    "my_car_data": "data/synth",  # a user's own labelled images, for fine-tuning
 }
 # Training configs are copied into the folder with these values. The README's two ablation lines
 # share runs/ablation; at these sizes they are the same run, so the second reuses the first's rows.
@@ -358,10 +360,29 @@ def _workspace(root: Path) -> None:
     for model in (REPO_ROOT / "labcl_ros" / "models").glob("*.pt"):
         (models / model.name).symlink_to(model)
     (root / "docs").mkdir()  # written by `labcl_synth --sheet docs/...`, never the repository's own
+    _psdet_strips(root / "psdet")
     generate_dataset(root / ".images", 3, seed=0, progress=False)
     shutil.copytree(root / ".images" / "training", root / "my_images")
     make_bag(root / "my_images", root / "drive.mcap", "mcap")
     make_bag(root / "my_images", root / "drive.bag", "ros1")
+
+
+def _psdet_strips(root: Path) -> None:
+    """Two half-size strips per drive, for the default validation drives and one training drive."""
+    import cv2
+    import numpy as np
+
+    from labcl_ros.data.psdet import DEFAULT_VAL_DRIVES
+
+    for drive in (*DEFAULT_VAL_DRIVES, "Open/parking_key_point0828_L"):
+        images, labels = root / drive, root / f"{drive}_xml"
+        images.mkdir(parents=True)
+        labels.mkdir(parents=True)
+        for frame in range(2):
+            cv2.imwrite(str(images / f"{frame:06d}.jpg"), np.full((300, 96, 3), 90, np.uint8))
+            points = "".join(f"<object><name>01 key_point</name><polygon><pt><x>150</x><y>{y}</y></pt></polygon>"
+                             "</object>" for y in (200, 320))
+            (labels / f"{frame:06d}.xml").write_text(f"<annotation>{points}</annotation>")
 
 
 @pytest.mark.slow

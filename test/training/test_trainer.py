@@ -46,11 +46,12 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_continues_exactly(make_config, sy
 
     stopped = Trainer(config, synthetic_data, tmp_path / "split", progress=False, log=quiet,
                       step_callback=press_ctrl_c)
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN when the suite runs as a background job
     assert stopped.fit() == "interrupted"
     assert (stopped.epoch, stopped.step) == (1, 1)
     state = load_checkpoint(tmp_path / "split" / "last.pt").training_state
     assert (state["epoch"], state["step"], state["global_step"]) == (1, 1, 4)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before  # the trainer puts back what it found
 
     resumed = Trainer(config, synthetic_data, tmp_path / "split", resume=tmp_path / "split" / "last.pt",
                       progress=False, log=quiet)
