@@ -150,7 +150,7 @@ def test_the_fast_step_matches_the_fp32_step_on_one_batch(make_config, synthetic
         trainer.optimizer.zero_grad()
         result.total.backward()
         grad = torch.cat([p.grad.flatten() for p in trainer.model.parameters() if p.grad is not None])
-        results.append((float(result.total), result.parts, grad))
+        results.append((float(result.total.detach()), result.parts, grad))
     (loss32, parts32, grad32), (loss16, parts16, grad16) = results
     assert loss16 == pytest.approx(loss32, rel=0.02)
     for name, value in parts32.items():
