@@ -280,14 +280,16 @@ def split_by_drive(samples: Sequence[StripSample], val_drives: Sequence[str]
     return train, val
 
 
-def spread_per_drive(samples: Sequence[StripSample], per_drive: int | None) -> list[StripSample]:
-    """At most `per_drive` strips of each drive, spread evenly over it: consecutive frames are near
+def spread_evenly(samples: Sequence[StripSample], count: int | None) -> list[StripSample]:
+    """At most `count` of `samples`, spread evenly over them: consecutive frames are near
     duplicates, so the first N would see one stretch of road."""
-    chosen: list[StripSample] = []
-    for drive in sorted({s.drive for s in samples}):
-        strips = [s for s in samples if s.drive == drive]
-        if per_drive is not None and len(strips) > per_drive:
-            picks = np.unique(np.linspace(0, len(strips) - 1, per_drive).round().astype(np.int64))
-            strips = [strips[k] for k in picks]
-        chosen.extend(strips)
-    return chosen
+    if count is None or len(samples) <= count:
+        return list(samples)
+    picks = np.unique(np.linspace(0, len(samples) - 1, count).round().astype(np.int64))
+    return [samples[k] for k in picks]
+
+
+def spread_per_drive(samples: Sequence[StripSample], per_drive: int | None) -> list[StripSample]:
+    """At most `per_drive` strips of each drive, spread evenly over it."""
+    return [strip for drive in sorted({s.drive for s in samples})
+            for strip in spread_evenly([s for s in samples if s.drive == drive], per_drive)]

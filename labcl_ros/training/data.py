@@ -25,6 +25,7 @@ from labcl_ros.data.psdet import (
     find_strips,
     load_strips,
     split_by_drive,
+    spread_evenly,
     spread_per_drive,
     strip_offset,
     to_canvas,
@@ -175,9 +176,7 @@ def _psdet_source(source: DataSource, config: TrainConfig, with_validation: bool
     """Split by drive, never by frame: whole drives are held out for validation."""
     index = find_strips(source.path)
     train_samples, val_samples = split_by_drive(index.samples, source.val_drives or DEFAULT_VAL_DRIVES)
-    if source.max_images is not None and len(train_samples) > source.max_images:
-        picks = np.unique(np.linspace(0, len(train_samples) - 1, source.max_images).round().astype(np.int64))
-        train_samples = [train_samples[k] for k in picks]
+    train_samples = spread_evenly(train_samples, source.max_images)
     val_samples = spread_per_drive(val_samples, source.max_val_images)
     train, bad = _load_strips(train_samples, round(config.model.input_size * config.cache_scale), as_band=True)
     skipped = list(index.skipped) + bad

@@ -16,8 +16,6 @@ from labcl_ros.model.network import LaBCLNet
 from labcl_ros.slots import infer_slots
 from labcl_ros.training.data import LoadedSample
 
-METRIC_NAMES = ("junction_precision", "junction_recall", "junction_f1", "slot_precision", "slot_recall", "slot_f1")
-
 
 def _f1(precision: float | None, recall: float | None) -> float:
     p, r = precision or 0.0, recall or 0.0
