@@ -85,7 +85,8 @@ class Slots:
 
     @classmethod
     def empty(cls) -> Slots:
-        return cls(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0))
+        index = np.zeros(0, dtype=np.int64)  # the final dtypes: no conversion in __post_init__
+        return cls(index, index.copy(), np.zeros(0), index.copy())
 
     def __len__(self) -> int:
         return len(self.a)

@@ -1,4 +1,4 @@
-"""Latency of each stage of detection, and the vectorised rules against the per-pair reference.
+"""Latency of each stage of detection, and decoding and the slot rules against the per-pair reference.
 
 Each stage is timed on its own over many runs after a warm-up and summarised by its median and
 95th percentile; stages run back to back in one process, so a busy machine shows up as a long
@@ -23,7 +23,7 @@ from labcl_ros.detector import Detector
 from labcl_ros.imaging import decode_raw, encode_raw
 from labcl_ros.model.network import PRED_COS, PRED_SCORE, PRED_SHAPE, PRED_SIN, PRED_X, PRED_Y
 from labcl_ros.slots import infer_slots
-from labcl_ros.slots.rules import slot_path
+from labcl_ros.slots.rules import infer_slots_scalar, infer_slots_vectorised, slot_path
 from labcl_ros.structures import SHAPE_L, SHAPE_T, Junctions
 
 
@@ -143,8 +143,9 @@ def prediction_map(junctions: Junctions, grid: int, rng: np.random.Generator) ->
 
 
 def compare_rules(counts: Sequence[int], grid: int, runs: int, warmup: int, seed: int = 0) -> list[dict[str, float]]:
-    """Vectorised decoding and slot inference against the per-pair Python reference, for each
-    junction count, in this run; checks on the way that both give the same slots."""
+    """Decoding and slot inference (`infer_slots`, whichever path it takes) against the per-pair
+    Python reference, for each junction count, in this run; checks on the way that both give the
+    same slots."""
     rng = np.random.default_rng(seed)
     # Junction cells of the synthetic map score at least 0.5, the other cells at most 0.3.
     decode_config, slot_config = DecodeConfig(score_threshold=0.5), SlotConfig()
@@ -156,7 +157,7 @@ def compare_rules(counts: Sequence[int], grid: int, runs: int, warmup: int, seed
         slots = infer_slots(decoded, slot_config)
         reference = infer_slots_reference(decode_junctions_reference(prediction, decode_config), slot_config)
         if not (np.array_equal(slots.pairs, reference.pairs) and np.array_equal(slots.kind, reference.kind)):
-            raise AssertionError(f"vectorised and reference slot rules disagree on {count} junctions")
+            raise AssertionError(f"infer_slots and the reference disagree on {count} junctions")
         row: dict[str, float] = {"junctions": len(decoded), "slots": len(slots)}
         row.update(_versus("decode", partial(decode_junctions, prediction, decode_config),
                            partial(decode_junctions_reference, prediction, decode_config), runs, warmup))
@@ -168,27 +169,33 @@ def compare_rules(counts: Sequence[int], grid: int, runs: int, warmup: int, seed
 
 def compare_slot_rules(counts: Sequence[int], runs: int, warmup: int, seed: int = 0,
                        config: SlotConfig | None = None) -> list[dict[str, Any]]:
-    """`infer_slots` against the per-pair reference on slot rows of each junction count (PS2.0's
-    counts are 1 to 5, 2 at the median); checks on the way that both give the same slots."""
+    """`infer_slots`, and each of its two paths, against the per-pair reference on slot rows of
+    each junction count (PS2.0's counts are 1 to 5, 2 at the median); checks on the way that all
+    give the same slots. `speedup` is the reference's time over `infer_slots`'."""
     rng = np.random.default_rng(seed)
     config = config or SlotConfig()
     rows = []
     for count in counts:
         junctions = slot_row_junctions(count, rng)
-        slots, reference = infer_slots(junctions, config), infer_slots_reference(junctions, config)
-        if not (np.array_equal(slots.pairs, reference.pairs) and np.array_equal(slots.kind, reference.kind)
-                and np.allclose(slots.polygon, reference.polygon, rtol=0.0, atol=1e-12)):
-            raise AssertionError(f"infer_slots and the reference disagree on {count} junctions")
-        fast = time_call(partial(infer_slots, junctions, config), runs, warmup)
-        slow = time_call(partial(infer_slots_reference, junctions, config), runs, warmup)
-        rows.append({"junctions": count, "slots": len(slots), "path": slot_path(count),
-                     "vectorised_ms": fast.median_ms, "reference_ms": slow.median_ms,
-                     "speedup": slow.median_ms / fast.median_ms})
+        reference = infer_slots_reference(junctions, config)
+        implementations = {"infer_slots": infer_slots, "scalar": infer_slots_scalar,
+                           "vectorised": infer_slots_vectorised}
+        for name, implementation in implementations.items():
+            slots = implementation(junctions, config)
+            if not (np.array_equal(slots.pairs, reference.pairs) and np.array_equal(slots.kind, reference.kind)
+                    and np.allclose(slots.polygon, reference.polygon, rtol=0.0, atol=1e-12)):
+                raise AssertionError(f"{name} and the reference disagree on {count} junctions")
+        row: dict[str, Any] = {"junctions": count, "slots": len(reference), "path": slot_path(count)}
+        for name, implementation in implementations.items():
+            row[f"{name}_ms"] = time_call(partial(implementation, junctions, config), runs, warmup).median_ms
+        row["reference_ms"] = time_call(partial(infer_slots_reference, junctions, config), runs, warmup).median_ms
+        row["speedup"] = row["reference_ms"] / row["infer_slots_ms"]
+        rows.append(row)
     return rows
 
 
 def _versus(stage: str, vectorised: Callable[[], Any], reference: Callable[[], Any], runs: int,
             warmup: int) -> dict[str, float]:
     fast, slow = time_call(vectorised, runs, warmup), time_call(reference, runs, warmup)
-    return {f"{stage}_vectorised_ms": fast.median_ms, f"{stage}_reference_ms": slow.median_ms,
+    return {f"{stage}_ms": fast.median_ms, f"{stage}_reference_ms": slow.median_ms,
             f"{stage}_speedup": slow.median_ms / fast.median_ms}

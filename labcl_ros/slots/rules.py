@@ -6,20 +6,21 @@ the entrance. The pair is a slot when the two classes agree, and the classes fix
 (a, b) so that the slot lies on the side of n = (b - a) rotated by -90 degrees, PS2.0's
 convention.
 
-`infer_slots_vectorised` evaluates every ordered pair at once in a fixed number of numpy calls,
-about 60 whatever the count: the pairs' quantities are rows of one flat buffer (layout below), one
-`arctan2` gives all their angles, one comparison all their tests, and `np.packbits` makes those a
-byte per ordered pair; the bytes of a pair's two orders index a table of what the pair is (no
-slot, or the slot (a, b) with its length class and which ends give a separator). The third-point
-test and the geometry (separators, slanted test, polygon) then run on the slots so far, each slot
-gathering what it needs in one call. The index tables that only depend on the number of junctions
-are built once per count. Exactly two junctions, a PS2.0 image's median, are one pair: there is
-nothing to vectorise over, and numpy's fixed cost per call would exceed the whole computation, so
-that pair is evaluated with scalars by the same rules and the same look-up tables. Every path
-keeps the reference's order of floating-point operations, so the tests compare the same values
-(but for numpy's arctan2, which can differ from math.atan2 in the last bit). `labcl_bench` times
-`infer_slots` against the per-pair reference (`labcl_ros.bench.reference_rules`) at 1 to 30
-junctions; tests check that all three agree.
+`infer_slots` takes one of two paths, both giving the reference's results. Up to `SCALAR_UP_TO`
+junctions (a PS2.0 image has 2 at the median) `infer_slots_scalar` walks the pairs in scalars, the
+cheap tests first: numpy costs a few tenths of a microsecond per call whatever the size, and the
+vectorised path's ~60 calls would cost more than the pairs themselves. Beyond that,
+`infer_slots_vectorised` evaluates every ordered pair at once in a fixed number of numpy calls:
+the pairs' quantities are rows of one flat buffer (layout below), one `arctan2` gives all their
+angles, one comparison all their tests, and `np.packbits` makes those a byte per ordered pair; the
+bytes of a pair's two orders index a table of what the pair is (no slot, or the slot (a, b) with
+its length class and which ends give a separator). The third-point test and the geometry
+(separators, slanted test, polygon) then run on the slots so far, each slot gathering what it
+needs in one call. The index tables that only depend on the number of junctions are built once per
+count. Both paths keep the reference's order of floating-point operations, so the tests compare
+the same values (but for numpy's arctan2, which can differ from math.atan2 in the last bit).
+`labcl_bench` times both paths against the per-pair reference (`labcl_ros.bench.reference_rules`)
+at 1 to 30 junctions; tests check that all three agree.
 """
 
 from __future__ import annotations
@@ -123,20 +124,26 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return np.divide(v, norm, out=np.zeros_like(v), where=norm > 0)
 
 
+# Up to this many junctions (PS2.0's median is 2) the pairs run in scalars: numpy's fixed cost of
+# about 60 calls exceeds the work on so few pairs. Set where `labcl_bench`'s slot_rules table shows
+# the vectorised path overtaking the scalar one.
+SCALAR_UP_TO = 7
+
+
 def infer_slots(junctions: Junctions, config: SlotConfig, metres_per_unit: float = 10.0) -> Slots:
     """Slots among `junctions` (normalised coordinates). `metres_per_unit` converts the slot
     depths to normalised units (PS2.0: the 600 px image spans 10 m)."""
     n = len(junctions)
     if n < 2:
         return Slots.empty()
-    if n == 2:
-        return _one_pair(junctions, config, metres_per_unit)
+    if n <= SCALAR_UP_TO:
+        return infer_slots_scalar(junctions, config, metres_per_unit)
     return infer_slots_vectorised(junctions, config, metres_per_unit)
 
 
 def slot_path(count: int) -> str:
     """Which code of `infer_slots` runs for `count` junctions (for the benchmark's table)."""
-    return "none (fewer than 2)" if count < 2 else "scalar (one pair)" if count == 2 else "vectorised"
+    return "none (fewer than 2)" if count < 2 else "scalar" if count <= SCALAR_UP_TO else "vectorised"
 
 
 # The vectorised path. Every ordered pair of junctions is a column of one flat float buffer whose
@@ -374,68 +381,109 @@ def _wrapped_abs(diff: np.ndarray) -> None:
     np.absolute(diff, diff)
 
 
-def _one_pair(junctions: Junctions, config: SlotConfig, metres_per_unit: float) -> Slots:
-    """`infer_slots_vectorised` for exactly two junctions, in scalars: the same arithmetic on
-    the one pair (and on the reference's order of operations), without numpy's per-call cost."""
-    (x0, x1), (y0, y1) = junctions.x.tolist(), junctions.y.tolist()
-    dx, dy = x1 - x0, y1 - y0
-    dist_sq = dx * dx + dy * dy
-    perpendicular = config.perpendicular_min_sq <= dist_sq <= config.perpendicular_max_sq
-    if not (perpendicular or config.parallel_min_sq <= dist_sq <= config.parallel_max_sq):
+def infer_slots_scalar(junctions: Junctions, config: SlotConfig, metres_per_unit: float = 10.0) -> Slots:
+    """`infer_slots_vectorised` in scalars, pair by pair, for the few junctions of a typical image:
+    the same arithmetic (in the reference's order of operations) without numpy's per-call cost.
+    The cheap tests run first (length, then the point shapes), so the third-point scan and the
+    geometry run only for pairs that are slots so far."""
+    xs, ys = junctions.x.tolist(), junctions.y.tolist()
+    directions, scores = junctions.direction.tolist(), junctions.score.tolist()
+    is_t = (junctions.shape == SHAPE_T).tolist()
+    perpendicular_min, perpendicular_max = config.perpendicular_min_sq, config.perpendicular_max_sq
+    parallel_min, parallel_max = config.parallel_min_sq, config.parallel_max_sq
+    bridge, separator = config.bridge_angle, config.separator_angle
+    n = len(xs)
+    ends: list[int] = []
+    slot_scores: list[float] = []
+    kinds: list[int] = []
+    corners: list[float] = []  # 8 per slot: a, b, b's far end, a's far end
+    for i in range(n - 1):
+        xi, yi, di, ti = xs[i], ys[i], directions[i], is_t[i]
+        for j in range(i + 1, n):
+            xj, yj = xs[j], ys[j]
+            dx, dy = xj - xi, yj - yi
+            dist_sq = dx * dx + dy * dy
+            perpendicular = perpendicular_min <= dist_sq <= perpendicular_max
+            if not (perpendicular or parallel_min <= dist_sq <= parallel_max):
+                continue
+            shape_i = _scalar_shape(dx, dy, di, ti, bridge, separator)
+            if shape_i == NONE:
+                continue
+            # not -dx, -dy: x - x is +0, and atan2 tells -0 from +0
+            order = _ORDER_ROWS[shape_i][_scalar_shape(xi - xj, yi - yj, directions[j], is_t[j], bridge, separator)]
+            if order == 0 or (n > 2 and _scalar_third_point(xs, ys, i, j, config.third_point_dot)):
+                continue
+            a, b = (i, j) if order > 0 else (j, i)
+            ends += (a, b)
+            slot_scores.append(min(scores[a], scores[b]))
+            kinds.append(_scalar_slot(xs, ys, directions, a, b, perpendicular, config, metres_per_unit, corners))
+    if not kinds:
         return Slots.empty()
-    (d0, d1), (s0, s1) = junctions.direction.tolist(), junctions.shape.tolist()
-    back_x, back_y = x0 - x1, y0 - y1  # not -dx, -dy: x - x is +0, and atan2 tells -0 from +0
-    order = _ORDER_ROWS[_scalar_shape(dx, dy, d0, s0, config)][_scalar_shape(back_x, back_y, d1, s1, config)]
-    if order == 0:
-        return Slots.empty()
-    if order > 0:
-        a, b, xa, ya, xb, yb, da, db, ex, ey = 0, 1, x0, y0, x1, y1, d0, d1, dx, dy
-    else:
-        a, b, xa, ya, xb, yb, da, db, ex, ey = 1, 0, x1, y1, x0, y0, d1, d0, back_x, back_y
-    norm = math.sqrt(dist_sq)
-    if norm > 0:
-        ex, ey = ex / norm, ey / norm
-    else:
-        ex = ey = 0.0
+    # Flat lists make the arrays in one pass each, several times faster than nested ones.
+    pairs = np.array(ends, dtype=np.int64).reshape(-1, 2)
+    return Slots(pairs[:, 0], pairs[:, 1], np.array(slot_scores), np.array(kinds, dtype=np.int64),
+                 np.array(corners).reshape(-1, 4, 2))
+
+
+def _scalar_third_point(xs: list[float], ys: list[float], i: int, j: int, threshold: float) -> bool:
+    """Some third junction k on the segment i-j: unit(k - i) . unit(j - k) > threshold (a zero
+    vector's unit is zero, as the reference's)."""
+    xi, yi, xj, yj = xs[i], ys[i], xs[j], ys[j]
+    for k in range(len(xs)):
+        if k == i or k == j:
+            continue
+        xk, yk = xs[k], ys[k]
+        ax, ay, bx, by = xk - xi, yk - yi, xj - xk, yj - yk
+        norm_a, norm_b = math.sqrt(ax * ax + ay * ay), math.sqrt(bx * bx + by * by)
+        ax, ay = (ax / norm_a, ay / norm_a) if norm_a > 0 else (0.0, 0.0)
+        bx, by = (bx / norm_b, by / norm_b) if norm_b > 0 else (0.0, 0.0)
+        if ax * bx + ay * by > threshold:
+            return True
+    return False
+
+
+def _scalar_slot(xs: list[float], ys: list[float], directions: list[float], a: int, b: int, perpendicular: bool,
+                 config: SlotConfig, metres_per_unit: float, corners: list[float]) -> int:
+    """The kind of the slot (a, b); its polygon's corners go onto `corners`."""
+    xa, ya, xb, yb, da, db = xs[a], ys[a], xs[b], ys[b], directions[a], directions[b]
+    ex, ey = xb - xa, yb - ya
+    norm = math.sqrt(ex * ex + ey * ey)
+    ex, ey = (ex / norm, ey / norm) if norm > 0 else (0.0, 0.0)
     normal_x, normal_y = ey, -ex
     normal_angle = math.atan2(normal_y, normal_x)
-    valid_a = _scalar_angle_diff(da, normal_angle) < config.separator_angle
-    valid_b = _scalar_angle_diff(db, normal_angle) < config.separator_angle
+    valid_a = abs((da - normal_angle + math.pi) % _TWO_PI - math.pi) < config.separator_angle
+    valid_b = abs((db - normal_angle + math.pi) % _TWO_PI - math.pi) < config.separator_angle
     own_a, own_b = (math.cos(da), math.sin(da)), (math.cos(db), math.sin(db))
     sep_a = own_a if valid_a else own_b if valid_b else (normal_x, normal_y)
     sep_b = own_b if valid_b else own_a if valid_a else (normal_x, normal_y)
     mean_x, mean_y = sep_a[0] + sep_b[0], sep_a[1] + sep_b[1]
     mean_norm = math.sqrt(mean_x * mean_x + mean_y * mean_y)
     mean_angle = math.atan2(mean_y / mean_norm, mean_x / mean_norm) if mean_norm > 0 else 0.0
-    if _scalar_angle_diff(mean_angle, normal_angle) > config.slanted_angle:
+    if abs((mean_angle - normal_angle + math.pi) % _TWO_PI - math.pi) > config.slanted_angle:
         kind, depth_m = SLOT_SLANTED, config.depth_slanted_m
     elif perpendicular:
         kind, depth_m = SLOT_PERPENDICULAR, config.depth_perpendicular_m
     else:
         kind, depth_m = SLOT_PARALLEL, config.depth_parallel_m
     depth = depth_m / metres_per_unit
-    polygon = [[[xa, ya], [xb, yb], [xb + depth * sep_b[0], yb + depth * sep_b[1]],
-                [xa + depth * sep_a[0], ya + depth * sep_a[1]]]]
-    return Slots([a], [b], [min(junctions.score.tolist())], [kind], polygon)
+    corners += (xa, ya, xb, yb, xb + depth * sep_b[0], yb + depth * sep_b[1], xa + depth * sep_a[0],
+                ya + depth * sep_a[1])
+    return kind
 
 
-def _scalar_angle_diff(a: float, b: float) -> float:
-    return abs((a - b + math.pi) % _TWO_PI - math.pi)
+def _scalar_shape(vx: float, vy: float, direction: float, is_t: bool, bridge_angle: float,
+                  separator_angle: float) -> int:
+    """The point shape of a junction seen along (vx, vy): `_point_shape_rule`'s precedence, each
+    angle test computed only when the ones before it fail."""
+    if abs((math.atan2(vy, vx) - direction + math.pi) % _TWO_PI - math.pi) < bridge_angle:
+        return T_MIDDLE if is_t else L_DOWN
+    if abs((math.atan2(-vx, vy) - direction + math.pi) % _TWO_PI - math.pi) < separator_angle:
+        return T_UP if is_t else L_UP
+    if abs((math.atan2(vx, -vy) - direction + math.pi) % _TWO_PI - math.pi) < separator_angle:
+        return T_DOWN if is_t else L_DOWN
+    return NONE
 
 
-def _scalar_shape(vx: float, vy: float, direction: float, shape: int, config: SlotConfig) -> int:
-    """The point shape of a junction seen along (vx, vy), by the vectorised path's own table."""
-    key = 0 if shape == SHAPE_T else _L_BIT
-    if _scalar_angle_diff(math.atan2(vy, vx), direction) < config.bridge_angle:
-        key |= _BRIDGE_BIT
-    if _scalar_angle_diff(math.atan2(-vx, vy), direction) < config.separator_angle:
-        key |= _UP_BIT
-    if _scalar_angle_diff(math.atan2(vx, -vy), direction) < config.separator_angle:
-        key |= _DOWN_BIT
-    return _SHAPE_BY_KEY_ROWS[key]
-
-
-_SHAPE_BY_KEY_ROWS = _SHAPE_BY_KEY.tolist()
 
 
 def slot_depths(kind: np.ndarray, config: SlotConfig) -> np.ndarray:

@@ -8,7 +8,7 @@
 Prints per-stage latency (median and 95th percentile after a warm-up), frames per second at
 batch 1 and the best replay batch, peak resident memory, parameters and FLOPs of the inference
 network, the measured matrix-multiply rate and the forward pass as a multiple of the time its
-FLOPs take at that rate, and the vectorised rules against the per-pair Python reference.
+FLOPs take at that rate, and decoding and the slot rules against the per-pair Python reference.
 `--json FILE` writes the same figures; `--ablation` times each CPU option of the torch backend.
 Speed does not depend on the weights, so random weights time the same as trained ones.
 """
@@ -469,18 +469,20 @@ def format_report(report: dict[str, Any]) -> str:
         f"at the median matmul rate: {bound['ratio']:.2f}x; best runs {bound['ratio_best_runs']:.2f}x "
         f"(target <= {bound['target']}x)",
         "",
-        "vectorised rules against the per-pair Python reference (median ms, speed-up):",
+        "decoding and slot rules against the per-pair Python reference (median ms, speed-up):",
     ]
     for row in report["rules_vs_reference"]:
         lines.append(f"  {row['junctions']:2d} junctions, {row['slots']:2d} slots: "
-                     f"decode {row['decode_vectorised_ms']:.3f} vs {row['decode_reference_ms']:.3f} "
-                     f"({row['decode_speedup']:.1f}x), slots {row['slots_vectorised_ms']:.3f} vs "
+                     f"decode {row['decode_ms']:.3f} vs {row['decode_reference_ms']:.3f} "
+                     f"({row['decode_speedup']:.1f}x), slots {row['slots_ms']:.3f} vs "
                      f"{row['slots_reference_ms']:.3f} ({row['slots_speedup']:.1f}x)")
-    lines += ["", "slot rules alone (infer_slots against the reference, median ms; 'slower' where it loses):"]
+    lines += ["", "slot rules alone (median ms: infer_slots, its scalar and vectorised paths, the reference; "
+                  "'slower' where infer_slots loses):"]
     for row in report["slot_rules"]:
         verdict = "" if row["speedup"] >= 1.0 else "  slower"
-        lines.append(f"  {row['junctions']:2d} junctions, {row['slots']:2d} slots, {row['path']:19s} "
-                     f"{row['vectorised_ms']:.4f} vs {row['reference_ms']:.4f} ({row['speedup']:.2f}x){verdict}")
+        lines.append(f"  {row['junctions']:2d} junctions, {row['slots']:2d} slots, {row['path']:10s} "
+                     f"{row['infer_slots_ms']:.4f} (scalar {row['scalar_ms']:.4f}, vectorised "
+                     f"{row['vectorised_ms']:.4f}) vs {row['reference_ms']:.4f} ({row['speedup']:.2f}x){verdict}")
     if report["ablation"]:
         lines += ["", f"{'forward ablation':50s} {'median ms':>10s} {'p95 ms':>10s} {'min ms':>10s} "
                       f"{'max |diff|':>11s}"]

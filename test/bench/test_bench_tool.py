@@ -28,7 +28,8 @@ def test_bench_writes_every_figure_to_json(tiny_checkpoint, tmp_path, capsys):
     assert set(report["fps"]["by_batch"]) == {"1", "2"} and report["fps"]["best_batch"] in (1, 2)
     assert [row["junctions"] for row in report["rules_vs_reference"]] == list(bench.RULE_JUNCTION_COUNTS)
     assert [row["junctions"] for row in report["slot_rules"]] == list(range(1, 31))
-    assert {"vectorised_ms", "reference_ms", "speedup", "path"} <= set(report["slot_rules"][0])
+    assert {"infer_slots_ms", "scalar_ms", "vectorised_ms", "reference_ms", "speedup", "path"} <= set(
+        report["slot_rules"][0])
     assert report["backend"]["name"] == "torch" and report["backend"]["channels_last"] is True
     assert report["command"].startswith("labcl_bench --model")
     assert "forward vs matmul" in capsys.readouterr().out

@@ -13,7 +13,7 @@ from labcl_ros.bench.reference_rules import decode_junctions_reference, infer_sl
 from labcl_ros.bench.stages import prediction_map, slot_row_junctions
 from labcl_ros.config import DecodeConfig, SlotConfig
 from labcl_ros.decoding import decode_junctions
-from labcl_ros.slots.rules import infer_slots, infer_slots_vectorised
+from labcl_ros.slots.rules import infer_slots, infer_slots_scalar, infer_slots_vectorised
 from labcl_ros.structures import Junctions
 
 unit = st.floats(0.0, 1.0, allow_nan=False)
@@ -68,11 +68,12 @@ coarse_junction = st.tuples(coarse, coarse, axis_angle, st.integers(-1, 1), st.f
 @settings(max_examples=300, deadline=None)
 @given(st.lists(coarse_junction, min_size=2, max_size=12), slot_configs())
 def test_any_config_gives_identical_slots_on_both_paths(points, config):
-    """`infer_slots` (two junctions in scalars, more vectorised), the vectorised path at every
-    count and the reference agree for any valid configuration."""
+    """`infer_slots`, both of its paths at every count and the reference agree for any valid
+    configuration."""
     junctions = _junctions(points)
     expected = infer_slots_reference(junctions, config, 10.0)
     _assert_same_slots(infer_slots(junctions, config, 10.0), expected)
+    _assert_same_slots(infer_slots_scalar(junctions, config, 10.0), expected)
     _assert_same_slots(infer_slots_vectorised(junctions, config, 10.0), expected)
 
 
@@ -83,6 +84,7 @@ def test_two_junctions_give_identical_slots_on_both_paths(points):
     junctions = _junctions(points)
     expected = infer_slots_reference(junctions, SlotConfig(), 10.0)
     _assert_same_slots(infer_slots(junctions, SlotConfig(), 10.0), expected)
+    _assert_same_slots(infer_slots_scalar(junctions, SlotConfig(), 10.0), expected)
     _assert_same_slots(infer_slots_vectorised(junctions, SlotConfig(), 10.0), expected)
 
 
@@ -92,6 +94,7 @@ def test_slot_rows_give_identical_slots(count, seed):
     junctions = slot_row_junctions(count, np.random.default_rng(seed))
     expected = infer_slots_reference(junctions, SlotConfig())
     _assert_same_slots(infer_slots(junctions, SlotConfig()), expected)
+    _assert_same_slots(infer_slots_scalar(junctions, SlotConfig()), expected)
     _assert_same_slots(infer_slots_vectorised(junctions, SlotConfig()), expected)
 
 

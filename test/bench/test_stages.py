@@ -15,6 +15,7 @@ from labcl_ros.bench.stages import (
     time_call,
 )
 from labcl_ros.detector import Detector
+from labcl_ros.slots.rules import SCALAR_UP_TO, slot_path
 
 
 def test_timing_summary_is_median_and_95th_percentile():
@@ -57,14 +58,19 @@ def test_compare_rules_reports_both_implementations():
     assert rows[1]["slots"] > rows[0]["slots"] > 0
     for row in rows:
         for stage in ("decode", "slots"):
-            ratio = row[f"{stage}_reference_ms"] / row[f"{stage}_vectorised_ms"]
+            ratio = row[f"{stage}_reference_ms"] / row[f"{stage}_ms"]
             assert row[f"{stage}_speedup"] == pytest.approx(ratio)
 
 
 def test_compare_slot_rules_reports_every_count_and_its_path():
     rows = compare_slot_rules(range(1, 6), runs=2, warmup=0)
     assert [row["junctions"] for row in rows] == [1, 2, 3, 4, 5]
-    assert [row["path"] for row in rows] == ["none (fewer than 2)", "scalar (one pair)"] + ["vectorised"] * 3
+    assert [row["path"] for row in rows] == ["none (fewer than 2)"] + ["scalar"] * 4
     assert rows[0]["slots"] == 0 and all(row["slots"] > 0 for row in rows[1:])
     for row in rows:
-        assert row["speedup"] == pytest.approx(row["reference_ms"] / row["vectorised_ms"])
+        assert row["speedup"] == pytest.approx(row["reference_ms"] / row["infer_slots_ms"])
+        assert row["scalar_ms"] > 0 and row["vectorised_ms"] > 0
+
+
+def test_slot_path_switches_to_vectorised_above_the_scalar_limit():
+    assert slot_path(SCALAR_UP_TO) == "scalar" and slot_path(SCALAR_UP_TO + 1) == "vectorised"
