@@ -66,7 +66,7 @@ def find_samples(root: str | Path, split: str = "testing") -> SampleIndex:
             continue
         index.samples.append(Sample(image_path, label_path, categories.get(image_path.stem)))
     for line in index.skipped:
-        LOG.warning("skipped %s", line)
+        LOG.debug("skipped %s", line)
     return index
 
 
@@ -104,11 +104,33 @@ def load_each(samples: Sequence[S], load: Callable[[S], tuple[np.ndarray, L]]
         try:
             image, truth = load(sample)
         except (ImageError, LabelError) as exc:
-            LOG.warning("skipped %s", exc)
+            LOG.debug("skipped %s", exc)
             skipped.append(str(exc))
             continue
         loaded.append((sample, image, truth))
     return loaded, skipped
+
+
+def summarise_skipped(skipped: Sequence[str]) -> list[str]:
+    """Lines for a person: the "path: reason" entries of skipped files, those of one folder with
+    one reason as one line with their count and first and last name (a drive of 1,224 strips with
+    painted labels is one line, not 1,224), in order of first appearance."""
+    groups: dict[tuple[str, str], list[str]] = {}
+    for line in skipped:
+        path, separator, reason = line.partition(": ")
+        if not separator:
+            path, reason = line, ""
+        stem = Path(path).stem
+        # A reason that names the file itself ("no label file 000003.xml") reads as "*.xml".
+        groups.setdefault((str(Path(path).parent), reason.replace(stem, "*") if stem else reason), []).append(line)
+    lines = []
+    for (folder, reason), members in groups.items():
+        if len(members) == 1:
+            lines.append(members[0])
+        else:
+            first, last = (Path(m.partition(": ")[0]).name for m in (members[0], members[-1]))
+            lines.append(f"{len(members)} files in {folder} ({first} to {last}): {reason}")
+    return lines
 
 
 def load_samples(samples: Sequence[Sample]) -> tuple[list[tuple[Sample, np.ndarray, GroundTruth]], list[str]]:

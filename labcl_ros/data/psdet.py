@@ -113,7 +113,7 @@ def find_strips(root: str | Path) -> StripIndex:
             index.samples.append(StripSample(image_path, label_path, f"{category}/{name}", category, side))
     index.samples.sort(key=lambda s: (s.drive, s.image_path.name))
     for line in index.skipped:
-        LOG.warning("skipped %s", line)
+        LOG.debug("skipped %s", line)
     return index
 
 

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import logging
 import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -38,7 +37,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from labcl_ros.config import ConfigError, DetectorConfig, from_dict, load_yaml
-from labcl_ros.data.dataset import ImageError, SampleIndex, find_samples, load_samples, read_image, split_dir
+from labcl_ros.data.dataset import (
+    ImageError,
+    SampleIndex,
+    find_samples,
+    load_samples,
+    read_image,
+    split_dir,
+    summarise_skipped,
+)
 from labcl_ros.data.labels import PS2_IMAGE_SIZE, LabelError, prediction_dict, read_label, read_prediction, write_json
 from labcl_ros.data.psdet import (
     DEFAULT_VAL_DRIVES,
@@ -68,7 +75,6 @@ if TYPE_CHECKING:
     from labcl_ros.detector import Detection, Detector
 
 PROG = "labcl_eval"
-LOG = logging.getLogger(__name__)
 
 
 class EvalError(RuntimeError):
@@ -310,7 +316,7 @@ def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorC
     overall = summarise_positions(results, config.score_threshold)
     by_drive = summarise_positions_by_group(results, config.score_threshold)
     print(format_positions(overall, by_drive, position_config))
-    print(f"skipped {len(skipped)} files" + (" (named above)" if skipped else ""))
+    _print_skipped(skipped, args.out)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         summary = {"mode": "psdet", "checkpoint": str(checkpoint), "psdet": str(args.psdet), "drives": drives,
@@ -320,6 +326,14 @@ def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorC
                    **position_summary_dict(overall, by_drive, position_config), "skipped": skipped}
         write_json(args.out / "summary.json", summary)
         print(f"wrote {args.out / 'summary.json'}")
+
+
+def _print_skipped(skipped: list[str], out: Path | None) -> None:
+    """The skipped files, a folder's files of one reason on one line; summary.json lists each."""
+    for line in summarise_skipped(skipped):
+        print(f"skipped {line}")
+    where = f" (each listed in {out / 'summary.json'})" if skipped and out is not None else ""
+    print(f"skipped {len(skipped)} files{where}")
 
 
 def _scored_slots(detection: Detection, threshold: float, config: DetectorConfig) -> Slots:
@@ -378,8 +392,6 @@ def _score_predictions(args: argparse.Namespace, config: EvalConfig) -> tuple[li
             skipped.append(str(exc))
             continue
         results.append(evaluate_image(stem, junctions, pairs, slot_scores, truth, config, categories.get(stem)))
-    for line in skipped:  # the dataset module reports its own skips the same way
-        LOG.warning("skipped %s", line)
     sources = {"mode": "score", "gt": str(args.gt), "pred": str(args.pred), "split": args.split,
                "params": str(args.params) if args.params else None}
     return results, skipped, sources
@@ -395,7 +407,7 @@ def _report(args: argparse.Namespace, config: EvalConfig, results: list[ImageRes
     table = format_categories(by_category)
     if table:
         print(table)
-    print(f"skipped {len(skipped)} files" + (" (named above)" if skipped else ""))
+    _print_skipped(skipped, args.out)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         write_json(args.out / "summary.json", summary_dict(overall, by_category, config, skipped, sources))

@@ -24,6 +24,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from labcl_ros.data.dataset import summarise_skipped
 from labcl_ros.detector import resolve_device
 from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
 from labcl_ros.model.network import TRAINING_ONLY_PREFIXES, LaBCLNet
@@ -122,8 +123,12 @@ class Trainer:
             self.data_description = ", ".join(f"{s.path} ({s.format}, weight {s.weight:g})" for s in config.data)
         else:
             raise ValueError("no training data: give a dataset folder or list sources under 'data' in the config")
-        for line in self.splits.skipped:
-            self.log(f"skipped {line}")
+        if self.splits.skipped and self.context.is_main:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            (self.out_dir / "skipped.txt").write_text("".join(f"{line}\n" for line in self.splits.skipped))
+            for line in summarise_skipped(self.splits.skipped):
+                self.log(f"skipped {line}")
+            self.log(f"skipped {len(self.splits.skipped)} files in all, each listed in {self.out_dir / 'skipped.txt'}")
         checkpoint = load_checkpoint(resume) if resume else None
         if checkpoint is not None and checkpoint.training_state is None:
             raise ResumeError(f"{resume}: holds no training state (an inference-only model cannot be resumed)")

@@ -16,6 +16,7 @@ from labcl_ros.data.dataset import (
     load_samples,
     make_grid_targets,
     split_dir,
+    summarise_skipped,
 )
 from labcl_ros.structures import SHAPE_L, SHAPE_T, Junctions
 
@@ -130,3 +131,13 @@ def test_grid_targets_keep_first_in_cell_and_drop_outside() -> None:
     assert targets.offset[0, 4, 4] == pytest.approx(0.51 * 8 - 4, abs=1e-6)
     empty = make_grid_targets(Junctions.empty(), 8)
     assert empty.junction.sum() == 0
+
+
+def test_skipped_files_of_one_folder_and_reason_read_as_one_line() -> None:
+    painted = [f"/d/Brick/zd_R/{k:06d}.jpg: its labels are painted into the image" for k in range(1224)]
+    unlabelled = [f"/d/Open/a_L/{k:06d}.jpg: no label file /d/Open/a_L_xml/{k:06d}.xml" for k in (3, 7)]
+    lines = summarise_skipped(painted + unlabelled + ["/d/x.jpg: not an image", "odd entry"])
+    assert lines == ["1224 files in /d/Brick/zd_R (000000.jpg to 001223.jpg): its labels are painted into the image",
+                     "2 files in /d/Open/a_L (000003.jpg to 000007.jpg): no label file /d/Open/a_L_xml/*.xml",
+                     "/d/x.jpg: not an image", "odd entry"]
+    assert summarise_skipped([]) == []

@@ -54,8 +54,7 @@ def write_prediction(folder: Path, stem: str, points: list[tuple[float, float, f
     write_json(folder / f"{stem}.json", prediction_dict(predicted, slots))
 
 
-def test_gt_pred_end_to_end_with_categories_and_skipped_files(tmp_path: Path, capsys: pytest.CaptureFixture,
-                                                             caplog: pytest.LogCaptureFixture) -> None:
+def test_gt_pred_end_to_end_with_categories_and_skipped_files(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     data, pred, out = tmp_path / "ps", tmp_path / "pred", tmp_path / "out"
     make_dataset(data, {"indoor": ["i1", "i2"], "outdoor": ["o1"]})
     # i1: both junctions and the slot found; a low-score extra junction is a false positive below 0.5.
@@ -86,13 +85,13 @@ def test_gt_pred_end_to_end_with_categories_and_skipped_files(tmp_path: Path, ca
     assert len(summary["skipped"]) == 2
     assert any("stray.json" in line for line in summary["skipped"])
     assert any("broken.json" in line for line in summary["skipped"])
-    assert "stray.json" in caplog.text
     assert (out / "pr_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     printed = capsys.readouterr().out
     assert "junctions  precision 0.8333  recall 0.8333" in printed
     assert "slots      precision 0.3333  recall 0.3333" in printed
     assert "indoor" in printed and "outdoor" in printed
-    assert "skipped 2 files" in printed
+    assert "skipped 2 files (each listed in" in printed
+    assert any(line.startswith("skipped ") and "stray.json" in line for line in printed.splitlines())
 
     # Now give the broken label a prediction: the bad label is reported by name, the rest still scored.
     (pred / "broken.json").write_text("{}")

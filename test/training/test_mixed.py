@@ -5,6 +5,7 @@ starting from another model's weights."""
 from __future__ import annotations
 
 import dataclasses
+import shutil
 from pathlib import Path
 
 import cv2
@@ -191,3 +192,21 @@ def test_a_mixed_run_trains_and_validates_both_kinds(make_config, synthetic_data
     assert row["strip_images"] == 6 and row["val_images"] >= 1
     assert 0.0 <= row["strip_f1"] <= 1.0
     assert trainer.global_step == 2
+
+
+def test_skipped_strips_are_summarised_in_the_log_and_listed_in_the_run_folder(make_config, synthetic_data: Path,
+                                                                              strips: Path, tmp_path: Path) -> None:
+    """A drive's unlabelled strips make one log line, not one per file; skipped.txt names each."""
+    root = tmp_path / "psdet"
+    shutil.copytree(strips, root)
+    for frame in (0, 1):
+        (root / "Open" / "drive_a_L_xml" / f"{frame:06d}.xml").unlink()
+    logged: list[str] = []
+    config = mixed_config(make_config, synthetic_data, root)
+    config.data[1] = dataclasses.replace(config.data[1], path=str(root))
+    Trainer(config, None, tmp_path / "run", progress=False, log=logged.append)
+    skipped = [line for line in logged if line.startswith("skipped")]
+    assert skipped[0].startswith("skipped 2 files in ") and "drive_a_L (000000.jpg to 000001.jpg)" in skipped[0]
+    assert len(skipped) == 2 and "2 files in all" in skipped[1]
+    listed = (tmp_path / "run" / "skipped.txt").read_text().splitlines()
+    assert len(listed) == 2 and all("no label file" in line for line in listed)
