@@ -54,7 +54,10 @@ def test_training_skips_bad_files_by_name_and_trains_on(damaged_dataset: tuple[P
     skipped = [line for line in err.splitlines() if line.startswith("skipped ")]
     for path in damaged:
         assert [line for line in skipped if str(path) in line], (path, skipped)
-    assert len(skipped) == len(damaged), skipped
+    # One line each (different folders or reasons), then the count and where every name is.
+    assert len(skipped) == len(damaged) + 1, skipped
+    assert skipped[-1] == f"skipped {len(damaged)} files in all, each listed in {out / 'skipped.txt'}"
+    assert len((out / "skipped.txt").read_text().splitlines()) == len(damaged)
     checkpoint = load_checkpoint(out / "last.pt")
     assert checkpoint.training_state["epoch"] == 1
     assert (out / "log.csv").is_file()
