@@ -1,5 +1,6 @@
 """Training-step throughput: the fast path (`amp`: bf16 autocast of the network on channels-last
-activations, the contrastive denominator's hand-written backward pass with bf16 inputs) against
+activations, the contrastive denominator's hand-written backward pass with bf16 inputs, and the
+allocator keeping freed memory, as labcl_train runs it) against
 today's fp32 step (plain autograd of the same loss, `reference_losses`), and their loss curves.
 
 Both paths run the trainer's own step (a batch from the trainer's data loader, the network, the
@@ -21,6 +22,7 @@ from torch.utils.data import DataLoader
 
 from labcl_ros.bench.reference_losses import balanced_contrastive_reference
 from labcl_ros.data.synth.generate import generate_dataset
+from labcl_ros.training.allocator import keep_freed_memory
 from labcl_ros.training.config import TrainConfig
 from labcl_ros.training.trainer import Trainer
 
@@ -92,11 +94,14 @@ def time_training_steps(config: TrainConfig, steps: int = 20, warmup: int = 3) -
         losses: dict[int, list[float]] = {id(reference): [], id(fast): []}
         for step in range(warmup + steps):
             for trainer in (reference, fast):
+                # labcl_train keeps freed memory for the next step; today's step ran without that.
+                keep_freed_memory(trainer is fast)
                 start = time.perf_counter()
                 _, loss = trainer._train_step(next(feeds[id(trainer)]), 0)
                 trainer.step += 1
                 if step >= warmup:
                     times[id(trainer)].append(time.perf_counter() - start)
                 losses[id(trainer)].append(loss)
+    keep_freed_memory(False)
     return StepTiming(times[id(reference)], times[id(fast)], losses[id(reference)], losses[id(fast)],
                       config.batch_size, reference.objective.views)

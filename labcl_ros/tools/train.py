@@ -127,6 +127,9 @@ def main(argv: list[str] | None = None) -> int:
         config = apply_overrides(load_train_config(args.config), args)
         if args.data is None and not config.data:
             parser.error(f"--data is required: {args.config} lists no 'data' sources")
+        from labcl_ros.training.allocator import keep_freed_memory
+
+        keep_freed_memory()  # about 15 % of a CPU step otherwise goes to faulting in fresh pages
         if args.ablation:
             from labcl_ros.training.ablation import run_ablation
 

@@ -100,33 +100,65 @@ def balanced_contrastive(anchors: torch.Tensor, labels: torch.Tensor, prototypes
     return contrastive, pull.mean()
 
 
-class _LogDenominator(torch.autograd.Function):
-    """log D_i = log sum_j exp(a_i.c_j - w_{i,k(j)}) over the contrast columns j, the anchor's own
-    column left out when given; class k's columns are the block [start_k, end_k).
+# The shift below keeps exp(a_i.c_j - shift_i) within [exp(-2 shift_i), 1]; beyond this shift
+# (unit vectors at a temperature under 0.025) the smallest terms would leave float32's normal
+# range, and the denominator takes the log-sum-exp route with its row maxima instead.
+_SHIFT_LIMIT = 40.0
 
-    Written as one function so the (N, N + M + K) matrix is made once, adjusted in place and, in
-    the backward pass, turned in place into the softmax that both gradients need: autograd of the
-    same expression would allocate and fill several matrices of that size."""
+
+class _LogDenominator(torch.autograd.Function):
+    """log D_i = log sum_k exp(-w_{i,k}) sum_{j in k} exp(a_i.c_j) over the contrast columns j,
+    the anchor's own column left out when given; class k's columns are the block [start_k, end_k).
+
+    Written as one function so the (N, N + M + K) matrix is made once, exponentiated in place and,
+    in the backward pass, scaled in place into the softmax that both gradients need: autograd of
+    the same expression would allocate and fill several matrices of that size. The rows are
+    shifted by the Cauchy-Schwarz bound |a_i| max_j |c_j| >= a_i.c_j, not by their maxima, which
+    would cost a pass over the matrix: the features are unit vectors, so the bound is 1 / tau.
+    The class weights scale each block's row sums (N x K numbers), not the matrix."""
 
     @staticmethod
     def forward(ctx, a: torch.Tensor, c: torch.Tensor, log_weight: torch.Tensor, blocks: list[tuple[int, int]],
                 self_columns: torch.Tensor | None, bf16: bool) -> torch.Tensor:
-        scores = _matmul(a, c.T, bf16)
-        for k, (start, end) in enumerate(blocks):
-            scores[:, start:end] -= log_weight[:, k:k + 1]
-        if self_columns is not None:
-            scores[torch.arange(len(a), device=a.device), self_columns] = float("-inf")
-        result = torch.logsumexp(scores, dim=1)
-        ctx.save_for_backward(a, c, scores, result)
         ctx.bf16 = bf16
-        return result
+        shift = a.norm(dim=1) * c.norm(dim=1).max()
+        scores = _matmul(a, c.T, bf16)
+        rows = torch.arange(len(a), device=a.device)
+        if float(shift.max()) > _SHIFT_LIMIT:
+            for k, (start, end) in enumerate(blocks):
+                scores[:, start:end] -= log_weight[:, k:k + 1]
+            if self_columns is not None:
+                scores[rows, self_columns] = float("-inf")
+            result = torch.logsumexp(scores, dim=1)
+            ctx.save_for_backward(a, c, scores, result)
+            ctx.shifted = False
+            return result
+        exp = scores.sub_(shift[:, None]).exp_()
+        if self_columns is not None:
+            exp[rows, self_columns] = 0.0
+        block_sums = torch.stack([exp[:, start:end].sum(1) for start, end in blocks], dim=1)  # (N, K)
+        class_weight = (-log_weight).exp()
+        denominator = (block_sums * class_weight).sum(1)  # D_i exp(-shift_i)
+        ctx.save_for_backward(a, c, exp, class_weight / denominator[:, None])
+        ctx.shifted, ctx.blocks = True, blocks
+        return denominator.log() + shift
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
-        a, c, scores, result = ctx.saved_tensors
-        weights = scores.sub_(result[:, None]).exp_().mul_(grad[:, None])  # d log D_i / d s_ij, times grad
-        return _matmul(weights, c, ctx.bf16), _matmul(weights.T, a, ctx.bf16), None, None, None, None
+        if not ctx.shifted:
+            a, c, scores, result = ctx.saved_tensors
+            weights = scores.sub_(result[:, None]).exp_().mul_(grad[:, None])  # d log D_i / d s_ij, times grad
+            return _matmul(weights, c, ctx.bf16), _matmul(weights.T, a, ctx.bf16), None, None, None, None
+        a, c, exp, block_scale = ctx.saved_tensors
+        block_scale = block_scale * grad[:, None]  # d log D_i / d s_ij = exp_ij w_{i,k(j)} / D_i, times grad
+        # From bfloat16 matmul inputs the softmax is written as bfloat16 once, for both products.
+        weights = torch.empty_like(exp, dtype=torch.bfloat16) if ctx.bf16 else exp
+        for k, (start, end) in enumerate(ctx.blocks):
+            torch.mul(exp[:, start:end], block_scale[:, k:k + 1], out=weights[:, start:end])
+        if ctx.bf16:
+            return (weights @ c.bfloat16()).float(), (weights.T @ a.bfloat16()).float(), None, None, None, None
+        return weights @ c, weights.T @ a, None, None, None, None
 
 
 def _matmul(a: torch.Tensor, b: torch.Tensor, bf16: bool) -> torch.Tensor:

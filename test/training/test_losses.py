@@ -61,9 +61,14 @@ CASES = {
 }
 
 
+# TAU's rows are shifted by their bound 1 / tau; at 0.01 the denominator takes the log-sum-exp route.
+TEMPERATURES = [TAU, 0.01]
+
+
+@pytest.mark.parametrize("tau", TEMPERATURES)
 @pytest.mark.parametrize("denominator", ["printed", "bcl"])
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_balanced_contrastive_and_attraction_match_the_equations(name: str, denominator: str) -> None:
+def test_balanced_contrastive_and_attraction_match_the_equations(name: str, denominator: str, tau: float) -> None:
     generator = torch.Generator().manual_seed(len(name))
     anchor_labels, bank_labels = CASES[name]
     anchors = unit(len(anchor_labels), 5, generator=generator)
@@ -76,16 +81,17 @@ def test_balanced_contrastive_and_attraction_match_the_equations(name: str, deno
         bank = unit(len(bank_labels), 5, generator=generator)
         bank_y = torch.tensor(bank_labels, dtype=torch.long)
         ref_bank, ref_bank_y = bank, bank_y
-    cl, pull = balanced_contrastive(anchors, labels, prototypes, bank, bank_y, TAU, attraction=True,
+    cl, pull = balanced_contrastive(anchors, labels, prototypes, bank, bank_y, tau, attraction=True,
                                     denominator=denominator)
-    expected_cl, expected_pull = reference(anchors, labels, prototypes, ref_bank, ref_bank_y, TAU, denominator)
-    assert cl.item() == pytest.approx(expected_cl, abs=1e-5)
+    expected_cl, expected_pull = reference(anchors, labels, prototypes, ref_bank, ref_bank_y, tau, denominator)
+    assert cl.item() == pytest.approx(expected_cl, abs=1e-5, rel=1e-6)
     assert pull.item() == pytest.approx(expected_pull, abs=1e-5)
 
 
+@pytest.mark.parametrize("tau", TEMPERATURES)
 @pytest.mark.parametrize("denominator", ["printed", "bcl"])
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_the_hand_written_backward_pass_matches_autograd(name: str, denominator: str) -> None:
+def test_the_hand_written_backward_pass_matches_autograd(name: str, denominator: str, tau: float) -> None:
     """The denominator's own backward pass against autograd of the plain expression, both forms."""
     generator = torch.Generator().manual_seed(7 + len(name))
     anchor_labels, bank_labels = CASES[name]
@@ -95,22 +101,31 @@ def test_the_hand_written_backward_pass_matches_autograd(name: str, denominator:
     for loss in (balanced_contrastive, balanced_contrastive_reference):
         anchors = unit(len(anchor_labels), 6, generator=torch.Generator().manual_seed(1)).requires_grad_()
         prototypes = unit(2, 6, generator=torch.Generator().manual_seed(2)).requires_grad_()
-        cl, pull = loss(anchors, torch.tensor(anchor_labels), prototypes, bank, bank_y, TAU, attraction=True,
+        cl, pull = loss(anchors, torch.tensor(anchor_labels), prototypes, bank, bank_y, tau, attraction=True,
                         denominator=denominator)
         (cl + 0.5 * pull).backward()
         gradients.append((cl.item(), anchors.grad, prototypes.grad))
     (cl, anchors, prototypes), (cl_ref, anchors_ref, prototypes_ref) = gradients
-    assert cl == pytest.approx(cl_ref, abs=1e-5)
-    assert torch.allclose(anchors, anchors_ref, atol=1e-5) and torch.allclose(prototypes, prototypes_ref, atol=1e-5)
+    assert cl == pytest.approx(cl_ref, abs=1e-5, rel=1e-6)
+    scale = 0.1 / tau  # the gradients grow as 1 / tau
+    assert torch.allclose(anchors, anchors_ref, atol=1e-5 * scale, rtol=1e-5)
+    assert torch.allclose(prototypes, prototypes_ref, atol=1e-5 * scale, rtol=1e-5)
 
 
 def test_bf16_similarities_stay_close_to_fp32() -> None:
     generator = torch.Generator().manual_seed(11)
     anchors, prototypes = unit(300, 32, generator=generator), unit(2, 32, generator=generator)
     labels = (torch.rand(300, generator=generator) < 0.1).long()
-    exact, _ = balanced_contrastive(anchors, labels, prototypes)
-    fast, _ = balanced_contrastive(anchors, labels, prototypes, bf16=True)
-    assert fast.item() == pytest.approx(exact.item(), rel=1e-3)
+    gradients = []
+    for bf16 in (False, True):
+        leaf = anchors.clone().requires_grad_()
+        loss, _ = balanced_contrastive(leaf, labels, prototypes, bf16=bf16)
+        loss.backward()
+        gradients.append((loss.item(), leaf.grad))
+    (exact, exact_grad), (fast, fast_grad) = gradients
+    assert fast == pytest.approx(exact, rel=1e-3)
+    assert fast_grad.dtype == torch.float32
+    assert F.cosine_similarity(fast_grad.flatten(), exact_grad.flatten(), dim=0) > 0.999
 
 
 def test_the_two_denominators_differ_by_the_anchor_term() -> None:
