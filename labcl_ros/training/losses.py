@@ -150,13 +150,13 @@ class _LogDenominator(torch.autograd.Function):
             a, c, scores, result = ctx.saved_tensors
             weights = scores.sub_(result[:, None]).exp_().mul_(grad[:, None])  # d log D_i / d s_ij, times grad
             return _matmul(weights, c, ctx.bf16), _matmul(weights.T, a, ctx.bf16), None, None, None, None
-        a, c, exp, block_scale = ctx.saved_tensors
+        a, c, weights, block_scale = ctx.saved_tensors
         block_scale = block_scale * grad[:, None]  # d log D_i / d s_ij = exp_ij w_{i,k(j)} / D_i, times grad
-        # From bfloat16 matmul inputs the softmax is written as bfloat16 once, for both products.
-        weights = torch.empty_like(exp, dtype=torch.bfloat16) if ctx.bf16 else exp
         for k, (start, end) in enumerate(ctx.blocks):
-            torch.mul(exp[:, start:end], block_scale[:, k:k + 1], out=weights[:, start:end])
+            weights[:, start:end].mul_(block_scale[:, k:k + 1])
         if ctx.bf16:
+            # One bfloat16 copy for both products (a mixed-type multiply writing it would be 2x slower).
+            weights = weights.bfloat16()
             return (weights @ c.bfloat16()).float(), (weights.T @ a.bfloat16()).float(), None, None, None, None
         return weights @ c, weights.T @ a, None, None, None, None
 
