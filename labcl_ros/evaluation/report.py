@@ -8,7 +8,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from labcl_ros.evaluation.matching import EvalConfig
-from labcl_ros.evaluation.metrics import KindSummary, Summary
+from labcl_ros.evaluation.metrics import KindSummary, OperatingPoint, Summary
 
 KINDS = ("junctions", "slots")
 
@@ -88,6 +88,33 @@ def format_categories(by_category: dict[str, Summary]) -> str:
 
 def _cell(value: float | None, width: int = 6) -> str:
     return f"{'n/a' if value is None else f'{value:.3f}':>{width}}"
+
+
+def f1_score(point: OperatingPoint) -> float | None:
+    """The harmonic mean of precision and recall; None where either is undefined."""
+    p, r = point.precision, point.recall
+    if p is None or r is None:
+        return None
+    return 2.0 * p * r / (p + r) if p + r > 0 else 0.0
+
+
+def sweep_row(threshold: float, points: dict[str, OperatingPoint]) -> dict:
+    """One threshold of a sweep: precision, recall and F1 of each kind (junctions, slots, ...)."""
+    return {"threshold": threshold,
+            **{kind: {"precision": point.precision, "recall": point.recall, "f1": f1_score(point)}
+               for kind, point in points.items()}}
+
+
+def format_sweep(rows: list[dict]) -> str:
+    """The sweep as a table: a row per threshold, precision / recall (F1) per kind."""
+    kinds = [key for key in rows[0] if key != "threshold"]
+    lines = ["threshold sweep, precision / recall (F1):",
+             "threshold  " + "  ".join(f"{kind:<22}" for kind in kinds)]
+    for row in rows:
+        cells = [f"{_number(row[k]['precision'])} / {_number(row[k]['recall'])} ({_cell(row[k]['f1'], 5).strip()})"
+                 for k in kinds]
+        lines.append(f"{row['threshold']:<9g}  " + "  ".join(f"{cell:<22}" for cell in cells))
+    return "\n".join(lines)
 
 
 def pr_figure(overall: Summary, title: str = "PS2.0 precision-recall") -> Figure:

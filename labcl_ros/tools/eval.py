@@ -68,7 +68,15 @@ from labcl_ros.evaluation.positions import (
     summarise_positions,
     summarise_positions_by_group,
 )
-from labcl_ros.evaluation.report import format_categories, format_overall, pr_figure, summary_dict
+from labcl_ros.evaluation.report import (
+    KINDS,
+    format_categories,
+    format_overall,
+    format_sweep,
+    pr_figure,
+    summary_dict,
+    sweep_row,
+)
 from labcl_ros.structures import Slots
 
 if TYPE_CHECKING:
@@ -110,7 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="examples:\n"
                "  labcl_eval --data ps2.0 --checkpoint model.pt --out runs/eval\n"
                "  labcl_eval --gt ps2.0 --pred runs/eval/predictions --out runs/rescore\n"
-               "  labcl_eval --psdet ../shared/psdet --checkpoint model.pt --max-per-drive 100",
+               "  labcl_eval --psdet ../shared/psdet --checkpoint model.pt --max-per-drive 100\n"
+               "  labcl_eval --data val --checkpoint model.pt --out runs/val --sweep 0.9 0.95 0.98 0.99",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     detect = parser.add_argument_group("detect and score")
@@ -149,6 +158,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="operating score threshold (default: the --params file's decode.score_threshold; "
                              "without one, the detector config's when detecting and 0, every prediction, "
                              "with --gt/--pred)")
+    common.add_argument("--sweep", type=float, nargs="+", default=None, metavar="SCORE",
+                        help="also print precision, recall and F1 at each of these thresholds, from the same "
+                             "detections (to choose an operating threshold on a validation set)")
     common.add_argument("--sweep-floor", type=float, default=EvalConfig.sweep_floor, metavar="SCORE",
                         help=f"lowest score decoded for the PR curve (default: {EvalConfig.sweep_floor})")
     return parser
@@ -176,7 +188,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         detector_config = load_detector_params(args.params) if args.params else DetectorConfig()
         threshold, source = operating_threshold(args, detector_config)
-        config = EvalConfig(score_threshold=threshold, sweep_floor=min(args.sweep_floor, threshold))
+        if args.sweep is not None and not all(0.0 <= t <= 1.0 for t in args.sweep):
+            parser.error("--sweep thresholds must be in [0, 1]")
+        floor = min(args.sweep_floor, threshold, *(args.sweep or []))
+        config = EvalConfig(score_threshold=threshold, sweep_floor=floor)
         config.validate()
         print(f"operating threshold: score >= {threshold:g} ({source})")
         if args.psdet is not None:
@@ -316,6 +331,10 @@ def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorC
     overall = summarise_positions(results, config.score_threshold)
     by_drive = summarise_positions_by_group(results, config.score_threshold)
     print(format_positions(overall, by_drive, position_config))
+    sweep = [sweep_row(t, {"positions": summarise_positions(results, t).junctions.operating})
+             for t in args.sweep or []]
+    if sweep:
+        print(format_sweep(sweep))
     _print_skipped(skipped, args.out)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
@@ -323,7 +342,7 @@ def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorC
                    "max_per_drive": args.max_per_drive, "params": str(args.params) if args.params else None,
                    "device": str(detector.device), "threshold": config.score_threshold,
                    "threshold_source": threshold_source, "sweep_floor": config.sweep_floor,
-                   **position_summary_dict(overall, by_drive, position_config), "skipped": skipped}
+                   **position_summary_dict(overall, by_drive, position_config), "sweep": sweep, "skipped": skipped}
         write_json(args.out / "summary.json", summary)
         print(f"wrote {args.out / 'summary.json'}")
 
@@ -407,10 +426,17 @@ def _report(args: argparse.Namespace, config: EvalConfig, results: list[ImageRes
     table = format_categories(by_category)
     if table:
         print(table)
+    sweep = []
+    for t in args.sweep or []:
+        at = summarise(results, t)
+        sweep.append(sweep_row(t, {kind: getattr(at, kind).operating for kind in KINDS}))
+    if sweep:
+        print(format_sweep(sweep))
     _print_skipped(skipped, args.out)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-        write_json(args.out / "summary.json", summary_dict(overall, by_category, config, skipped, sources))
+        write_json(args.out / "summary.json",
+                   {**summary_dict(overall, by_category, config, skipped, sources), "sweep": sweep})
         pr_figure(overall).savefig(args.out / "pr_curve.png")
         print(f"wrote {args.out / 'summary.json'} and {args.out / 'pr_curve.png'}")
 

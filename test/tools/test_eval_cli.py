@@ -123,6 +123,23 @@ def test_gt_pred_scores_every_prediction_without_a_threshold(tmp_path: Path, cap
     assert "operating threshold: score >= 0.5 (--threshold)" in capsys.readouterr().out
 
 
+def test_sweep_reports_each_threshold_from_the_same_predictions(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    data, pred, out = tmp_path / "ps", tmp_path / "pred", tmp_path / "out"
+    make_dataset(data, {"indoor": ["i1", "i2"]})
+    write_prediction(pred, "i1", [(150, 200, 0, 0.3), (150, 360, 0, 0.55)], [(0, 1)], [0.3])
+    write_prediction(pred, "i2", [(151, 201, 0, 0.7), (150, 361, 0, 1.0)], [(0, 1)], [0.7])
+    assert main(["--gt", str(data), "--pred", str(pred), "--out", str(out), "--sweep", "0.5", "0.8"]) == 0
+    sweep = json.loads((out / "summary.json").read_text())["sweep"]
+    assert [row["threshold"] for row in sweep] == [0.5, 0.8]
+    # At 0.5: 3 of 4 junctions, 1 of 2 slots, nothing false; at 0.8: 1 junction, no slot.
+    assert sweep[0]["junctions"] == {"precision": 1.0, "recall": 0.75, "f1": pytest.approx(6 / 7)}
+    assert sweep[0]["slots"] == {"precision": 1.0, "recall": 0.5, "f1": pytest.approx(2 / 3)}
+    assert sweep[1]["junctions"]["recall"] == 0.25 and sweep[1]["slots"]["precision"] is None
+    printed = capsys.readouterr().out
+    assert "threshold sweep, precision / recall (F1):" in printed
+    assert "1.0000 / 0.7500 (0.857)" in printed and "n/a / 0.0000 (n/a)" in printed
+
+
 def test_params_threshold_sets_the_operating_point(tmp_path: Path) -> None:
     data, pred, out = tmp_path / "ps", tmp_path / "pred", tmp_path / "out"
     make_dataset(data, {"indoor": ["i1"]})
@@ -233,6 +250,7 @@ def test_no_labels_or_missing_folders_are_clear_errors(tmp_path: Path, capsys: p
     ["--psdet", "p", "--gt", "a", "--pred", "b"],
     ["--psdet", "p", "--max-per-drive", "0"],
     ["--psdet", "p", "--max-images", "3"],
+    ["--gt", "a", "--pred", "b", "--sweep", "1.5"],
     ["--data", "c", "--out", "d", "--drives", "all"],
 ])
 def test_bad_argument_combinations_exit_with_usage(argv: list[str], capsys: pytest.CaptureFixture) -> None:
@@ -367,9 +385,14 @@ def test_psdet_with_the_shipped_model_prints_rows_per_drive_and_a_consistent_sum
 
     # --max-per-drive caps each drive; 'all' takes every drive.
     assert main(["--psdet", str(root), "--checkpoint", str(SHIPPED_MODEL), "--drives", "all", "--device", "cpu",
-                 "--max-per-drive", "1", "--out", str(out)]) == 0
+                 "--max-per-drive", "1", "--out", str(out), "--sweep", str(DEFAULT_THRESHOLD), "0.2"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert {name: g["images"] for name, g in summary["groups"].items()} == {"Grass/g_L": 1, "Oblique/d_R": 1}
+    # The sweep at the operating threshold is the overall row.
+    at_threshold, low = summary["sweep"]
+    assert at_threshold["positions"]["precision"] == summary["overall"]["precision"]
+    assert at_threshold["positions"]["recall"] == summary["overall"]["recall"]
+    assert low["threshold"] == 0.2 and low["positions"]["recall"] >= at_threshold["positions"]["recall"]
 
 
 def test_psdet_maps_canvas_detections_back_to_the_strip(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
