@@ -56,6 +56,15 @@ class DataSplits:
     val_strips: list[LoadedSample] = field(default_factory=list)  # PSDet validation canvases (positions)
 
 
+def strips_per_drive(items: list[LoadedSample]) -> dict[str, int]:
+    """How many strips of each PSDet drive loaded: what trained, after the skipped files."""
+    counts: dict[str, int] = {}
+    for item in items:
+        if isinstance(item.sample, StripSample):
+            counts[item.sample.drive] = counts.get(item.sample.drive, 0) + 1
+    return dict(sorted(counts.items()))
+
+
 def _cache(image_bgr: np.ndarray, side: int | None) -> np.ndarray:
     """RGB, resized to side x side as the Detector resizes (labels are normalised, so they hold)."""
     rgb = image_bgr[..., ::-1]

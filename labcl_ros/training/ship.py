@@ -13,17 +13,22 @@ PSDET_SOURCE = ("PSDet benchmark (public GitHub repository wuzzh/Parking-slot-da
                 "a licence file): real around-view side strips with junction positions")
 
 
-def _data_record(train_config: dict[str, Any]) -> list[dict[str, Any]]:
-    """Each training source of the run; PSDet sources list their training and validation drives."""
+def _data_record(train_config: dict[str, Any], trained_strips: dict[str, int] | None) -> list[dict[str, Any]]:
+    """Each training source of the run; PSDet sources list their training and validation drives:
+    the drives that trained as the run recorded them (with their strip counts, after skipped files),
+    or, for a run that predates that record, the drives on disk outside the validation set."""
     records = []
     for source in train_config.get("data") or []:
         record = {key: source[key] for key in ("path", "format", "weight")}
         if source["format"] == "psdet":
             held_out = list(source.get("val_drives") or DEFAULT_VAL_DRIVES)
-            drives = sorted({s.drive for s in find_strips(source["path"]).samples}) if Path(source["path"]).is_dir() \
-                else []
-            record.update(origin=PSDET_SOURCE, validation_drives=held_out,
-                          training_drives=[d for d in drives if d not in held_out])
+            record.update(origin=PSDET_SOURCE, validation_drives=held_out)
+            if trained_strips:
+                record.update(training_drives=list(trained_strips), training_strips=trained_strips)
+            else:
+                on_disk = (sorted({s.drive for s in find_strips(source["path"]).samples})
+                           if Path(source["path"]).is_dir() else [])
+                record.update(training_drives=[d for d in on_disk if d not in held_out])
         records.append(record)
     return records
 
@@ -37,7 +42,7 @@ def ship_model(checkpoint: str | Path, out: str | Path, threshold: float, name: 
     metadata = {
         "name": name,
         "trained_on": trained_on,
-        "data": _data_record(train_config),
+        "data": _data_record(train_config, meta.get("psdet_training_strips")),
         "init": meta.get("init"),
         "training_command": command,
         "operating_threshold": threshold,

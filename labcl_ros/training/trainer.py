@@ -37,6 +37,7 @@ from labcl_ros.training.data import (
     class_frequencies,
     load_sources,
     load_splits,
+    strips_per_drive,
 )
 from labcl_ros.training.distributed import (
     DistContext,
@@ -143,7 +144,8 @@ class Trainer:
         if config.amp:
             # oneDNN's bf16 convolutions run NHWC; on this CPU the network's step is 1.4x faster.
             self.model.to(memory_format=torch.channels_last)
-        self.init_from = str(init) if init else None
+        # A resumed run keeps the starting model its first part recorded.
+        self.init_from = str(init) if init else (checkpoint.metadata.get("init") if checkpoint is not None else None)
         if init and checkpoint is None:
             self._initialise(init)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
@@ -228,6 +230,7 @@ class Trainer:
             "data": self.data_description,
             "init": self.init_from,
             "train_images": len(self.splits.train),
+            "psdet_training_strips": strips_per_drive(self.splits.train),
             "val_images": len(self.splits.val),
             "val_source": self.splits.val_source,
         }

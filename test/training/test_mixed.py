@@ -17,6 +17,7 @@ from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
 from labcl_ros.model.network import TRAINING_ONLY_PREFIXES, LaBCLNet
 from labcl_ros.training.config import DataSource
 from labcl_ros.training.data import TARGET_NAMES, MixedSampler, _load_strips, canvas_image, load_sources
+from labcl_ros.training.ship import ship_model
 from labcl_ros.training.trainer import ResumeError, Trainer
 
 DRIVES = ("Open/drive_a_L", "Open/drive_b_R", "Grass/drive_c_L", "Curve/drive_d_R")
@@ -178,6 +179,9 @@ def test_init_starts_from_a_models_weights_with_fresh_training_parts(make_config
             assert torch.equal(value, expected[name]), name
     assert tuned.metadata()["init"] == str(shipped)
     assert tuned.epoch == 0 and tuned.global_step == 0  # a new run, not a resume
+    last = tuned.save("last.pt")
+    resumed = Trainer(config, synthetic_data, tmp_path / "tuned", resume=last, progress=False, log=quiet)
+    assert resumed.metadata()["init"] == str(shipped)  # a resumed run still says where it started
     other = make_config(model=dataclasses.replace(config.model, feature_channels=16))
     with pytest.raises(ResumeError, match="differs"):
         Trainer(other, synthetic_data, tmp_path / "other", progress=False, log=quiet, init=shipped)
@@ -210,3 +214,20 @@ def test_skipped_strips_are_summarised_in_the_log_and_listed_in_the_run_folder(m
     assert len(skipped) == 2 and "2 files in all" in skipped[1]
     listed = (tmp_path / "run" / "skipped.txt").read_text().splitlines()
     assert len(listed) == 2 and all("no label file" in line for line in listed)
+
+
+def test_a_shipped_model_lists_the_psdet_drives_that_trained(make_config, synthetic_data: Path, strips: Path,
+                                                             tmp_path: Path) -> None:
+    """A drive whose every strip was skipped did not train, and the shipped metadata says so."""
+    root = tmp_path / "psdet"
+    shutil.copytree(strips, root)
+    for label in (root / "Open" / "drive_b_R_xml").iterdir():
+        label.unlink()
+    config = mixed_config(make_config, synthetic_data, root, epochs=1)
+    config.data[1] = dataclasses.replace(config.data[1], path=str(root))
+    trainer = Trainer(config, None, tmp_path / "run", progress=False, log=quiet)
+    assert trainer.fit() == "finished"
+    model = ship_model(tmp_path / "run" / "last.pt", tmp_path / "shipped.pt", 0.9, "shipped", "strips", "labcl_train")
+    record = load_checkpoint(model).metadata["data"][1]
+    assert record["training_drives"] == ["Open/drive_a_L"] and record["training_strips"] == {"Open/drive_a_L": 3}
+    assert record["validation_drives"] == ["Grass/drive_c_L", "Curve/drive_d_R"]
