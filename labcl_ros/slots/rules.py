@@ -484,8 +484,6 @@ def _scalar_shape(vx: float, vy: float, direction: float, is_t: bool, bridge_ang
     return NONE
 
 
-
-
 def slot_depths(kind: np.ndarray, config: SlotConfig) -> np.ndarray:
     """Depth (m) of each slot by kind: `depth_perpendicular_m`, `depth_parallel_m`, `depth_slanted_m`."""
     depths = np.array([config.depth_perpendicular_m, config.depth_parallel_m, config.depth_slanted_m])
