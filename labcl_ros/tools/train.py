@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--data is required: {args.config} lists no 'data' sources")
         from labcl_ros.training.allocator import keep_freed_memory
 
-        keep_freed_memory()  # about 15 % of a CPU step otherwise goes to faulting in fresh pages
+        keep_freed_memory()  # about 20 % of a CPU step otherwise goes to faulting in fresh pages
         if args.ablation:
             from labcl_ros.training.ablation import run_ablation
 

@@ -3,7 +3,7 @@
 glibc serves blocks above its mmap threshold (32 MB at most) with fresh mappings and unmaps them
 when freed, so every training step's large tensors (the contrastive similarity matrix alone is
 4,096 x 4,610 floats, 75 MB, several times per step) come back as new pages that the kernel
-faults in on first touch. On this project's 2-core CPU that was about 15 % of a training step.
+faults in on first touch. On this project's 2-core CPU that was about 20 % of a 1-thread training step.
 Serving every block from the heap and keeping the freed heap makes the next step reuse the same
 pages. The cost is that the process keeps its peak memory until it exits, which a training
 process does anyway. (PyTorch's CPU tuning guide suggests jemalloc or tcmalloc for the same
