@@ -117,9 +117,7 @@ def summarise_skipped(skipped: Sequence[str]) -> list[str]:
     painted labels is one line, not 1,224), in order of first appearance."""
     groups: dict[tuple[str, str], list[str]] = {}
     for line in skipped:
-        path, separator, reason = line.partition(": ")
-        if not separator:
-            path, reason = line, ""
+        path, _, reason = line.partition(": ")  # no ": " leaves the whole line as the path
         stem = Path(path).stem
         # A reason that names the file itself ("no label file 000003.xml") reads as "*.xml".
         groups.setdefault((str(Path(path).parent), reason.replace(stem, "*") if stem else reason), []).append(line)

@@ -21,8 +21,6 @@ LOG = logging.getLogger(__name__)
 # mallopt parameters, from glibc's malloc.h
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_MAX = -4
-
-
 # glibc's own starting values (its mmap threshold then adapts between 128 KiB and 32 MiB, so a
 # 75 MB block is mapped afresh either way).
 _DEFAULT_MMAP_MAX = 65536

@@ -149,15 +149,15 @@ class _LogDenominator(torch.autograd.Function):
         if not ctx.shifted:
             a, c, scores, result = ctx.saved_tensors
             weights = scores.sub_(result[:, None]).exp_().mul_(grad[:, None])  # d log D_i / d s_ij, times grad
-            return _matmul(weights, c, ctx.bf16), _matmul(weights.T, a, ctx.bf16), None, None, None, None
-        a, c, weights, block_scale = ctx.saved_tensors
-        block_scale = block_scale * grad[:, None]  # d log D_i / d s_ij = exp_ij w_{i,k(j)} / D_i, times grad
-        for k, (start, end) in enumerate(ctx.blocks):
-            weights[:, start:end].mul_(block_scale[:, k:k + 1])
+        else:
+            a, c, weights, block_scale = ctx.saved_tensors
+            block_scale = block_scale * grad[:, None]  # d log D_i / d s_ij = exp_ij w_{i,k(j)} / D_i, times grad
+            for k, (start, end) in enumerate(ctx.blocks):
+                weights[:, start:end].mul_(block_scale[:, k:k + 1])
         if ctx.bf16:
             # One bfloat16 copy for both products (a mixed-type multiply writing it would be 2x slower).
-            weights = weights.bfloat16()
-            return (weights @ c.bfloat16()).float(), (weights.T @ a.bfloat16()).float(), None, None, None, None
+            weights, a, c = weights.bfloat16(), a.bfloat16(), c.bfloat16()
+            return (weights @ c).float(), (weights.T @ a).float(), None, None, None, None
         return weights @ c, weights.T @ a, None, None, None, None
 
 

@@ -14,7 +14,7 @@ from labcl_ros.bench.stages import prediction_map, slot_row_junctions
 from labcl_ros.config import DecodeConfig, SlotConfig
 from labcl_ros.decoding import decode_junctions
 from labcl_ros.slots.rules import infer_slots, infer_slots_scalar, infer_slots_vectorised
-from labcl_ros.structures import Junctions
+from labcl_ros.structures import SHAPE_L, SHAPE_UNKNOWN, Junctions
 
 unit = st.floats(0.0, 1.0, allow_nan=False)
 angle = st.floats(-math.pi, math.pi, allow_nan=False)
@@ -127,3 +127,31 @@ def test_prediction_map_decodes_back_to_its_junctions():
     decoded = decode_junctions(prediction_map(junctions, 16, rng), DecodeConfig(score_threshold=0.5))
     order = np.lexsort(((junctions.x * 16).astype(int), (junctions.y * 16).astype(int)))  # cells, row-major
     np.testing.assert_allclose(decoded.xy, junctions.xy[order], atol=1e-6)
+
+
+@pytest.mark.parametrize("count", [3, 4, 8, 33, 41])
+def test_vectorised_path_matches_the_reference_beyond_the_cached_counts(count: int) -> None:
+    """Counts above 32 build their pair tables per call; the slots are the same either way."""
+    junctions = slot_row_junctions(count, np.random.default_rng(count))
+    expected = infer_slots_reference(junctions, SlotConfig())
+    assert len(expected) > 0
+    _assert_same_slots(infer_slots_vectorised(junctions, SlotConfig()), expected)
+    _assert_same_slots(infer_slots(junctions, SlotConfig()), expected)
+
+
+def test_unknown_directions_and_other_shape_codes_match_the_reference() -> None:
+    """Position-only junctions (direction NaN, shape unknown) never pair; any shape but T pairs as an L."""
+    rows = slot_row_junctions(8, np.random.default_rng(3))
+    as_l = rows.shape.copy()
+    as_l[[0, 3]] = SHAPE_L
+    odd = as_l.copy()
+    odd[0], odd[3] = 7, SHAPE_UNKNOWN
+    direction = rows.direction.copy()
+    direction[5] = np.nan
+    changed = Junctions(rows.x, rows.y, direction, odd, rows.score)
+    expected = infer_slots_reference(changed, SlotConfig())
+    assert len(expected) > 0 and 5 not in expected.a and 5 not in expected.b
+    plain_l = infer_slots_reference(Junctions(rows.x, rows.y, direction, as_l, rows.score), SlotConfig())
+    _assert_same_slots(expected, plain_l)
+    for implementation in (infer_slots, infer_slots_scalar, infer_slots_vectorised):
+        _assert_same_slots(implementation(changed, SlotConfig()), expected)
