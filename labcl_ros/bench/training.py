@@ -1,7 +1,8 @@
 """Training-step throughput: the fast path (`amp`: bf16 autocast of the network on channels-last
-activations, the contrastive denominator's hand-written backward pass with bf16 inputs, and the
-allocator keeping freed memory, as labcl_train runs it) against
-today's fp32 step (plain autograd of the same loss, `reference_losses`), and their loss curves.
+activations, the contrastive denominator's hand-written backward pass with bf16 inputs, the
+allocator keeping freed memory, the colour jitter as one matrix and fused Adam, as labcl_train
+runs it) against today's fp32 step (plain autograd of the same loss, `reference_losses`; the float
+colour jitter, `reference_augment`; Adam tensor by tensor), and their loss curves.
 
 Both paths run the trainer's own step (a batch from the trainer's data loader, the network, the
 full LaB-CL objective, backward, Adam) from the same initial weights on the same batches,
@@ -18,8 +19,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 from torch.utils.data import DataLoader
 
+from labcl_ros.bench.reference_augment import photometric_reference
 from labcl_ros.bench.reference_losses import balanced_contrastive_reference
 from labcl_ros.data.synth.generate import generate_dataset
 from labcl_ros.training.allocator import keep_freed_memory
@@ -58,14 +61,17 @@ class StepTiming:
 
 
 def _trainer(config: TrainConfig, data: Path, out: Path, fast: bool) -> Trainer:
-    """The fast path is the config's own (with amp on); the reference is today's step: fp32,
-    augmentation in the training process."""
+    """The fast path is the config's own (with amp on); the reference is today's step: fp32, the
+    autograd loss, the float colour jitter, Adam's per-tensor update, augmentation in the training
+    process."""
     changes = {"amp": True} if fast else {"amp": False, "workers": 0}
     config = dataclasses.replace(config, data=[], steps_per_epoch=None, max_images=None, max_val_images=1,
                                  device="cpu", **changes)
     trainer = Trainer(config, data, out, progress=False, log=lambda _: None)
     if not fast:
         trainer.objective.contrastive_loss = balanced_contrastive_reference
+        trainer.dataset.colour = photometric_reference
+        trainer.optimizer = torch.optim.Adam(trainer.model.parameters(), lr=config.lr)  # the per-tensor update
     return trainer
 
 

@@ -9,6 +9,7 @@ half-pixel shifts. Junctions that leave the view are dropped.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -17,7 +18,7 @@ from labcl_ros.structures import Junctions
 from labcl_ros.training.config import AugmentConfig
 
 # BT.601 luma weights for RGB, as torchvision's colour jitter uses them.
-_LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 
 
 def view_affine(source_size: tuple[int, int], out_size: int, angle: float, crop: tuple[float, float, float, float]
@@ -72,15 +73,31 @@ def random_crop(rng: np.random.Generator, size: tuple[int, int], config: Augment
     return rng.uniform(0, width - crop_w), rng.uniform(0, height - crop_h), crop_w, crop_h
 
 
+def colour_jitter_matrix(image: np.ndarray, brightness: float, contrast: float, saturation: float
+                         ) -> np.ndarray:
+    """Brightness, contrast (about the mean grey) and saturation (about each pixel's grey), applied
+    one after another as torchvision does, are together one affine map of colour: 3 x 4, for
+    cv2.transform, so the jitter is one pass over the pixels instead of seven float passes.
+
+    x -> b x; then c (x - m) + m, m the mean grey of b x; then s x + (1 - s) grey(x). With
+    sum(luma) = 1 that is c b (s I + (1 - s) 1 luma^T) x + (1 - c) m."""
+    mean_grey = brightness * float(np.dot(cv2.mean(image)[:3], LUMA))
+    linear = contrast * brightness * (saturation * np.eye(3) + (1 - saturation) * np.outer(np.ones(3), LUMA))
+    return np.concatenate([linear, np.full((3, 1), (1 - contrast) * mean_grey)], axis=1)
+
+
 def photometric(image: np.ndarray, rng: np.random.Generator, config: AugmentConfig) -> np.ndarray:
     """Colour jitter, then blur and erasing, each with its probability; RGB uint8 in and out."""
-    x = image.astype(np.float32)
-    x *= rng.uniform(1 - config.brightness, 1 + config.brightness)
-    gray = x @ _LUMA
-    x = (x - gray.mean()) * rng.uniform(1 - config.contrast, 1 + config.contrast) + gray.mean()
-    gray = (x @ _LUMA)[..., None]
-    x = gray + (x - gray) * rng.uniform(1 - config.saturation, 1 + config.saturation)
-    out = np.clip(x, 0, 255).astype(np.uint8)
+    brightness = rng.uniform(1 - config.brightness, 1 + config.brightness)
+    contrast = rng.uniform(1 - config.contrast, 1 + config.contrast)
+    saturation = rng.uniform(1 - config.saturation, 1 + config.saturation)
+    # cv2.transform rounds and saturates to uint8, as the clip to [0, 255] did.
+    out = cv2.transform(image, colour_jitter_matrix(image, brightness, contrast, saturation))
+    return blur_and_erase(out, rng, config)
+
+
+def blur_and_erase(out: np.ndarray, rng: np.random.Generator, config: AugmentConfig) -> np.ndarray:
+    """Gaussian blur and random erasing of a jittered view, each with its probability (in place)."""
     if rng.random() < config.blur_prob:
         out = cv2.GaussianBlur(out, (0, 0), rng.uniform(*config.blur_sigma))
     if rng.random() < config.erase_prob:
@@ -95,11 +112,15 @@ def photometric(image: np.ndarray, rng: np.random.Generator, config: AugmentConf
     return out
 
 
+Photometric = Callable[[np.ndarray, np.random.Generator, AugmentConfig], np.ndarray]
+
+
 def random_view(image_rgb: np.ndarray, junctions: Junctions, out_size: int, rng: np.random.Generator,
-                config: AugmentConfig) -> tuple[np.ndarray, Junctions]:
-    """One augmented view (out_size x out_size RGB uint8) and its junctions."""
+                config: AugmentConfig, colour: Photometric = photometric) -> tuple[np.ndarray, Junctions]:
+    """One augmented view (out_size x out_size RGB uint8) and its junctions; `colour` the
+    photometric part (swappable for the float form that `labcl_bench --train` times as today's)."""
     source_size = (image_rgb.shape[1], image_rgb.shape[0])
     angle = math.radians(rng.uniform(-config.rotation_deg, config.rotation_deg))
     affine = view_affine(source_size, out_size, angle, random_crop(rng, source_size, config))
     view = warp_image(image_rgb, affine, out_size)
-    return photometric(view, rng, config), warp_junctions(junctions, affine, source_size, out_size)
+    return colour(view, rng, config), warp_junctions(junctions, affine, source_size, out_size)

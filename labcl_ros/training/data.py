@@ -31,7 +31,7 @@ from labcl_ros.data.psdet import (
     to_canvas,
 )
 from labcl_ros.structures import SHAPE_L
-from labcl_ros.training.augment import random_view
+from labcl_ros.training.augment import photometric, random_view
 from labcl_ros.training.config import DataSource, TrainConfig
 
 
@@ -225,6 +225,7 @@ class ViewDataset(Dataset):
         self.config = config
         self.views = views
         self.side = round(config.model.input_size * config.cache_scale)
+        self.colour = photometric  # swappable, as `Objective.contrastive_loss` is, for labcl_bench --train
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -243,7 +244,8 @@ class ViewDataset(Dataset):
         size, grid = self.config.model.input_size, self.config.model.grid_size
         images, targets = [], []
         for _ in range(self.views):
-            view, junctions = random_view(image, item.truth.junctions, size, rng, self.config.augment)
+            view, junctions = random_view(image, item.truth.junctions, size, rng, self.config.augment,
+                                           self.colour)
             images.append(view)
             targets.append(make_grid_targets(junctions, grid))
         batch = {"images": torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2)}  # (V, 3, S, S) uint8 RGB

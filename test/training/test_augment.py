@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
+from labcl_ros.bench.reference_augment import photometric_reference
 from labcl_ros.structures import Junctions
 from labcl_ros.training.augment import photometric, random_view
 from labcl_ros.training.config import AugmentConfig
@@ -71,3 +72,26 @@ def test_photometric_keeps_shape_and_type_and_changes_pixels() -> None:
     out = photometric(image, np.random.default_rng(1), config)
     assert out.shape == image.shape and out.dtype == np.uint8
     assert not np.array_equal(out, image)
+
+
+def test_colour_jitter_as_one_matrix_matches_the_float_passes_within_one_grey_level() -> None:
+    """The one-pass jitter against today's seven float passes (`photometric_reference`): the same
+    draws, so only rounding differs (round against truncate, float32 against float64)."""
+    config = AugmentConfig(blur_prob=0.0, erase_prob=0.0, brightness=0.5, contrast=0.5, saturation=0.8)
+    for seed in range(20):
+        image = np.random.default_rng(seed).integers(0, 256, (48, 40, 3), dtype=np.uint8)
+        fast = photometric(image, np.random.default_rng(100 + seed), config).astype(int)
+        today = photometric_reference(image, np.random.default_rng(100 + seed), config).astype(int)
+        assert np.abs(fast - today).max() <= 1
+    # The strong jitter saturates some pixels: the bound above held at 0 and 255 too.
+    assert (fast == 255).any() and (fast == 0).any()
+
+
+def test_colour_jitter_keeps_the_random_stream_of_the_float_passes() -> None:
+    """Blur and erasing draw after the jitter: the same numbers in both forms, so the same boxes."""
+    config = AugmentConfig(blur_prob=0.0, erase_prob=1.0)
+    image = np.full((64, 64, 3), 128, dtype=np.uint8)
+    rng_fast, rng_today = np.random.default_rng(3), np.random.default_rng(3)
+    fast, today = photometric(image, rng_fast, config), photometric_reference(image, rng_today, config)
+    assert rng_fast.random() == rng_today.random()
+    assert np.array_equal(fast != fast[0, 0], today != today[0, 0])

@@ -55,6 +55,8 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_continues_exactly(make_config, sy
 
     resumed = Trainer(config, synthetic_data, tmp_path / "split", resume=tmp_path / "split" / "last.pt",
                       progress=False, log=quiet)
+    # The saved optimiser groups would switch the fused update off: a resumed run keeps it.
+    assert all(group["fused"] for group in resumed.optimizer.param_groups)
     assert resumed.fit() == "finished"
     for (name, a), b in zip(straight.model.state_dict().items(), resumed.model.state_dict().values()):
         assert torch.equal(a, b), name
