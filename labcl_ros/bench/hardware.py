@@ -1,14 +1,13 @@
-"""What the machine allows: its measured matrix-multiply rate, CPU features, peak memory."""
+"""What the machine allows: its measured matrix-multiply rate and peak memory (its CPU features
+are in `labcl_ros.cpu_features`, which the trainer reads too)."""
 
 from __future__ import annotations
 
-import platform
 import resource
 import statistics
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import torch
 
@@ -45,32 +44,6 @@ def matmul_rate(size: int = 2048, repeats: int = 10, dtype: torch.dtype = torch.
 def _synchronize(device: torch.device) -> None:
     if device.type == "cuda":
         torch.cuda.synchronize(device)
-
-
-def cpu_flags() -> set[str]:
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return set()
-    for line in text.splitlines():
-        if line.startswith("flags"):
-            return set(line.split(":", 1)[1].split())
-    return set()
-
-
-def cpu_supports_bf16() -> bool:
-    """Native bf16 arithmetic (AVX512-BF16 or AMX); without it autocast bf16 is emulated and slow."""
-    return bool(cpu_flags() & {"avx512_bf16", "amx_bf16"})
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def peak_resident_mb() -> float:

@@ -38,6 +38,7 @@ class StepTiming:
     fast_loss: list[float]
     batch_size: int
     views: int
+    fast_bf16: bool  # whether the fast path's network ran under bf16 (not on a CPU without native bf16)
 
     def summary(self) -> dict[str, float | int | list[float]]:
         reference, fast = float(np.median(self.reference_s)), float(np.median(self.fast_s))
@@ -45,6 +46,7 @@ class StepTiming:
         return {
             "batch_size": self.batch_size,
             "views": self.views,
+            "fast_bf16": self.fast_bf16,
             "reference_step_ms": reference * 1e3,
             "fast_step_ms": fast * 1e3,
             "reference_images_per_s": self.batch_size / reference,
@@ -110,4 +112,4 @@ def time_training_steps(config: TrainConfig, steps: int = 20, warmup: int = 3) -
                 losses[id(trainer)].append(loss)
     keep_freed_memory(False)
     return StepTiming(times[id(reference)], times[id(fast)], losses[id(reference)], losses[id(fast)],
-                      config.batch_size, reference.objective.views)
+                      config.batch_size, reference.objective.views, fast.bf16)

@@ -38,7 +38,7 @@ import torch
 
 from labcl_ros.backends import BACKENDS, PRECISIONS, BackendUnavailableError, OnnxBackend, TorchBackend, TorchOptions
 from labcl_ros.bench.flops import count_cost
-from labcl_ros.bench.hardware import cpu_name, cpu_supports_bf16, matmul_rate, peak_resident_mb
+from labcl_ros.bench.hardware import matmul_rate, peak_resident_mb
 from labcl_ros.bench.stages import (
     RawImage,
     Timing,
@@ -49,6 +49,7 @@ from labcl_ros.bench.stages import (
     time_call,
 )
 from labcl_ros.config import ConfigError, from_dict, load_yaml
+from labcl_ros.cpu_features import cpu_name, cpu_supports_bf16
 from labcl_ros.data.synth import render_scene
 from labcl_ros.detector import Detector, DeviceError, default_model_path
 from labcl_ros.imaging import SUPPORTED_ENCODINGS
@@ -427,7 +428,8 @@ def format_train(report: dict[str, Any]) -> str:
         f"config    {train['config']}: batch {train['batch_size']} x {train['views']} views, {train['steps']} steps",
         f"fp32 step        {train['reference_step_ms']:8.1f} ms median "
         f"{train['reference_images_per_s']:6.2f} images/s",
-        f"fast step (amp)  {train['fast_step_ms']:8.1f} ms median {train['images_per_s']:6.2f} images/s",
+        f"fast step (amp)  {train['fast_step_ms']:8.1f} ms median {train['images_per_s']:6.2f} images/s"
+        + ("" if train["fast_bf16"] else " (network in fp32: this CPU has no native bf16)"),
         f"speedup          {train['speedup']:.2f}x (target {train['target_speedup']}x)",
         f"loss, fp32 / fast: first step {train['loss_first'][0]:.4f} / {train['loss_first'][1]:.4f}, "
         f"last {train['loss_last'][0]:.4f} / {train['loss_last'][1]:.4f}, "

@@ -24,6 +24,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from labcl_ros.cpu_features import cpu_name, cpu_supports_bf16
 from labcl_ros.data.dataset import summarise_skipped
 from labcl_ros.detector import resolve_device
 from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
@@ -141,8 +142,15 @@ class Trainer:
 
         torch.manual_seed(config.seed)
         self.model = LaBCLNet(config.model, config.backbone_weights).to(self.device)
-        if config.amp:
-            # oneDNN's bf16 convolutions run NHWC; on this CPU the network's step is 1.4x faster.
+        # bf16 autocast where the hardware does bf16: a CPU without AVX512-BF16 or AMX emulates it,
+        # and an AVX2 EPYC ran the light network's step about 10x slower than fp32 (convolution
+        # backward falls to a scalar bf16 GEMM). There the rest of the fast path runs in fp32.
+        self.bf16 = config.amp and (self.device.type != "cpu" or cpu_supports_bf16())
+        if config.amp and not self.bf16:
+            self.log(f"amp: {cpu_name()} has no native bf16 (AVX512-BF16 or AMX); the network and the "
+                     "contrastive similarities train in fp32")
+        if self.bf16:
+            # oneDNN's bf16 convolutions run NHWC; on the AMX Xeon the network's step is 1.4x faster.
             self.model.to(memory_format=torch.channels_last)
         # A resumed run keeps the starting model its first part recorded.
         self.init_from = str(init) if init else (checkpoint.metadata.get("init") if checkpoint is not None else None)
@@ -153,7 +161,7 @@ class Trainer:
         self.fused_adam = self.device.type in ("cpu", "cuda")
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr, fused=self.fused_adam)
         self.objective = Objective(config.loss, self.frequencies, config.model.projector_out, self.device,
-                                   self.context, bf16=config.amp)
+                                   self.context, bf16=self.bf16)
         self.dataset = ViewDataset(self.splits.train, config, self.objective.views)
         self.sampler = self._sampler()
         self.epoch = 0  # epochs completed
@@ -333,9 +341,9 @@ class Trainer:
 
         targets = {key: view_major(batch[key]) for key in TARGET_NAMES}
         images = view_major(images)
-        if self.config.amp:
+        if self.bf16:
             images = images.contiguous(memory_format=torch.channels_last)
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.config.amp):
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
             out = self.network(images, contrastive=self.config.loss.contrastive)
         result = self.objective(out, targets, b, _step_generator(self.config.seed, epoch, self.step))
         self.optimizer.zero_grad(set_to_none=True)

@@ -145,6 +145,7 @@ def test_the_fast_step_matches_the_fp32_step_on_one_batch(make_config, synthetic
     results = []
     for amp in (False, True):
         trainer = Trainer(make_config(amp=amp), synthetic_data, tmp_path / str(amp), progress=False, log=quiet)
+        trainer.objective.bf16 = amp  # the bf16 numerics on any CPU (emulated where not native)
         images, targets, b = _view_major(_batch(trainer))
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
             out = trainer.model(images, contrastive=True)

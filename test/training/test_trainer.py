@@ -66,6 +66,26 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_continues_exactly(make_config, sy
         assert {k: v for k, v in a.items() if k != "seconds"} == {k: v for k, v in b.items() if k != "seconds"}
 
 
+def test_amp_uses_bf16_only_where_the_cpu_has_it(make_config, synthetic_data, tmp_path, monkeypatch) -> None:
+    """Emulated bf16 made an AVX2 CPU's step 10x slower: there amp keeps its other parts, in fp32."""
+    import labcl_ros.training.trainer as trainer_module
+    from labcl_ros.cpu_features import cpu_supports_bf16
+
+    here = Trainer(make_config(amp=True), synthetic_data, tmp_path / "here", progress=False, log=quiet)
+    assert here.bf16 == here.objective.bf16 == cpu_supports_bf16()
+    for native in (False, True):
+        monkeypatch.setattr(trainer_module, "cpu_supports_bf16", lambda native=native: native)
+        lines: list[str] = []
+        trainer = Trainer(make_config(amp=True), synthetic_data, tmp_path / str(native), progress=False,
+                          log=lines.append)
+        assert trainer.bf16 is native and trainer.objective.bf16 is native
+        assert any("no native bf16" in line for line in lines) is not native
+        weight = next(p for p in trainer.model.parameters() if p.dim() == 4)
+        assert weight.is_contiguous(memory_format=torch.channels_last) is native
+        trainer.fit()  # both forms train
+        assert trainer.history[-1]["loss"] > 0
+
+
 def test_baseline_trains_one_view_without_contrastive_losses(make_config, synthetic_data, tmp_path) -> None:
     config = make_config(epochs=1, loss=LossConfig(contrastive=False))
     trainer = Trainer(config, synthetic_data, tmp_path, progress=False, log=quiet)
