@@ -36,6 +36,7 @@ from labcl_ros.model.checkpoint import CheckpointError
 from labcl_ros.ros.diagnostics import LATENCY_WINDOW
 from labcl_ros.ros.messages import debug_image, junction_cloud, raw_image, slot_markers
 from labcl_ros.ros.node import LabclNode
+from labcl_ros.ros.spinning import BackgroundSpin
 
 NAMESPACE = "/labcl_latency"
 ANSWER_TIMEOUT_S = 30.0
@@ -87,8 +88,7 @@ def measure_added_latency(model_path: str | Path, frames: int = 100, warmup: int
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     executor.add_node(camera)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
+    spinner = BackgroundSpin(executor).start()
     sent: dict[int, float] = {}
     try:
         deadline = time.monotonic() + ANSWER_TIMEOUT_S
@@ -117,8 +117,7 @@ def measure_added_latency(model_path: str | Path, frames: int = 100, warmup: int
         detection = node.detector.detect(image)
         config = node.settings.detector
     finally:
-        executor.shutdown()
-        spinner.join(timeout=5)
+        spinner.stop()
         node.destroy_node()
         camera.destroy_node()
         context.try_shutdown()

@@ -220,6 +220,8 @@ def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, backend:
     from sensor_msgs.msg import Image, PointCloud2
     from visualization_msgs.msg import MarkerArray
 
+    from labcl_ros.ros.spinning import BackgroundSpin
+
     topics = {name: f"{NODE_NAMESPACE}/{name}" for name in ("image", "junctions", "slots", "diagnostics")}
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -252,8 +254,7 @@ def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, backend:
     node.create_subscription(MarkerArray, topics["slots"], on_output, qos)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
+    spinner = BackgroundSpin(executor).start()
     raw = RawImage.from_bgr(image, encoding)
     process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     sent: dict[int, float] = {}
@@ -306,8 +307,7 @@ def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, backend:
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
-        executor.shutdown()
-        spinner.join(timeout=5)
+        spinner.stop()
         node.destroy_node()
         context.try_shutdown()
     closed_timing = Timing.of(closed)

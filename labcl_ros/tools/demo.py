@@ -52,6 +52,7 @@ from labcl_ros.geometry import origin_pixel
 from labcl_ros.imaging import decode_raw
 from labcl_ros.ros.messages import cloud_points, raw_image
 from labcl_ros.ros.parameters import load_params_file
+from labcl_ros.ros.spinning import BackgroundSpin
 from labcl_ros.structures import Junctions
 
 PROG = "labcl_demo"
@@ -252,13 +253,11 @@ def _play_and_record(node: NodeProcess, out: Path, params: Path) -> tuple[list[F
             session = Session({f.stamp_ns for f in frames}, frames[0].stamp_ns - 1_000_000_000)
             client = _make_client(context, session, record, out / "frames", {f.stamp_ns: f.stem for f in frames})
             executor.add_node(client)
-            spinner = threading.Thread(target=executor.spin, daemon=True)
-            spinner.start()
+            spinner = BackgroundSpin(executor).start()
             publisher = client.create_publisher(Image, "image", QoSProfile(depth=5))
             _wait_for_node(node, session, publisher, frames[0])
             scores = _play(node, session, publisher, frames, settings.detector)
-            executor.shutdown()  # no callback writes to the bag once it is being closed
-            spinner.join()
+            spinner.stop()  # no callback writes to the bag once it is being closed
     finally:
         executor.shutdown()
         rclpy.try_shutdown(context=context)

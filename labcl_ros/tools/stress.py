@@ -159,6 +159,8 @@ class Driver:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 
+        from labcl_ros.ros.spinning import BackgroundSpin
+
         self._owns_context = not rclpy.ok()
         if self._owns_context:
             rclpy.init(args=[])
@@ -181,8 +183,7 @@ class Driver:
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, QoSProfile(depth=10))
         self.executor = SingleThreadedExecutor(context=self.node.context)
         self.executor.add_node(self.node)
-        self._spinner = threading.Thread(target=self.executor.spin, daemon=True)
-        self._spinner.start()
+        self._spinner = BackgroundSpin(self.executor).start()
 
     def _make_publisher(self) -> object:
         from rclpy.qos import QoSProfile
@@ -283,7 +284,7 @@ class Driver:
 
     def close(self) -> None:
         import rclpy
-        self.executor.shutdown(timeout_sec=1.0)
+        self._spinner.stop()
         self.node.destroy_node()
         if self._owns_context and rclpy.ok():
             rclpy.shutdown()

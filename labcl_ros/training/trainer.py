@@ -157,7 +157,7 @@ class Trainer:
         if init and checkpoint is None:
             self._initialise(init)
         # One fused kernel over the parameter tensors instead of a dozen small ops for each: the
-        # update of the light network ran 13x faster here (1 thread, 32 ms against 2.4 ms).
+        # update of the light network ran 13x faster (1 thread of a busy 2-core EPYC: 32 ms against 2.4).
         self.fused_adam = self.device.type in ("cpu", "cuda")
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr, fused=self.fused_adam)
         self.objective = Objective(config.loss, self.frequencies, config.model.projector_out, self.device,

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -34,6 +33,7 @@ from labcl_ros.data.labels import prediction_dict
 from labcl_ros.detector import Detector, vehicle_junctions, vehicle_polygons, vehicle_slots
 from labcl_ros.ros.messages import raw_image
 from labcl_ros.ros.node import LabclNode
+from labcl_ros.ros.spinning import BackgroundSpin
 from labcl_ros.tools.eval import main as eval_main
 from labcl_ros.visualization import draw_detection
 
@@ -172,13 +172,14 @@ def _live_node_outputs(frames: list, checkpoint: Path, threshold: float) -> dict
             assert time.monotonic() < deadline, f"timed out waiting for {what}"
             time.sleep(0.01)
 
+    spinner = BackgroundSpin(executor)
     try:
         for topic in OUTPUT_TOPICS:
             listener.create_subscription(OUTPUT_CLASSES[topic], topic, store(topic), QoSProfile(depth=10))
         camera = listener.create_publisher(Image, "image", QoSProfile(depth=10))
         executor.add_node(node)
         executor.add_node(listener)
-        threading.Thread(target=executor.spin, daemon=True).start()
+        spinner.start()
         wait_for(lambda: camera.get_subscription_count() > 0, "the node to subscribe")
         wait_for(lambda: all(node.count_subscribers(topic) > 0 for topic in OUTPUT_TOPICS), "the listener")
         for frame in frames:
@@ -186,7 +187,7 @@ def _live_node_outputs(frames: list, checkpoint: Path, threshold: float) -> dict
             camera.publish(raw_image(frame.image, Header(stamp=Time(sec=frame.sec, nanosec=frame.nanosec))))
             wait_for(lambda stamp=stamp: all(stamp in received[topic] for topic in OUTPUT_TOPICS), f"frame {stamp}")
     finally:
-        executor.shutdown()
+        spinner.stop()
         node.destroy_node()
         listener.destroy_node()
         rclpy.shutdown(context=context)

@@ -39,6 +39,7 @@ from labcl_ros.model.checkpoint import CheckpointError
 from labcl_ros.ros.diagnostics import StatisticsSnapshot
 from labcl_ros.ros.messages import cloud_points, junction_cloud, slot_markers, slot_points
 from labcl_ros.ros.node import LabclNode
+from labcl_ros.ros.spinning import BackgroundSpin
 from labcl_ros.structures import SHAPE_L, SHAPE_T, SLOT_PARALLEL, SLOT_PERPENDICULAR, Junctions, Slots
 from labcl_ros.visualization import draw_detection
 
@@ -90,8 +91,7 @@ class Harness:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.listener)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self._thread.start()
+        self._spinner = BackgroundSpin(self.executor).start()
         for publisher in (self.node._junctions, self.node._slots, self.node._parking_slots, self.node._slot_poses):
             wait_for(lambda publisher=publisher: publisher.get_subscription_count() > 0, "the listener to match")
 
@@ -136,8 +136,7 @@ class Harness:
         return find()
 
     def close(self) -> None:
-        self.executor.shutdown()
-        self._thread.join(timeout=5)
+        self._spinner.stop()
         self.node.destroy_node()
         self.listener.destroy_node()
 
