@@ -246,20 +246,23 @@ def _play_and_record(node: NodeProcess, out: Path, params: Path) -> tuple[list[F
         frames = list(bag.frames())
     context = rclpy.Context()
     rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
+    spinner = BackgroundSpin(SingleThreadedExecutor(context=context))
     try:
         with BagWriter(out / "output_bag", "mcap") as record:
-            # The warm-up frame gets a stamp of its own, a second before the first frame's.
-            session = Session({f.stamp_ns for f in frames}, frames[0].stamp_ns - 1_000_000_000)
-            client = _make_client(context, session, record, out / "frames", {f.stamp_ns: f.stem for f in frames})
-            executor.add_node(client)
-            spinner = BackgroundSpin(executor).start()
-            publisher = client.create_publisher(Image, "image", QoSProfile(depth=5))
-            _wait_for_node(node, session, publisher, frames[0])
-            scores = _play(node, session, publisher, frames, settings.detector)
-            spinner.stop()  # no callback writes to the bag once it is being closed
+            try:
+                # The warm-up frame gets a stamp of its own, a second before the first frame's.
+                session = Session({f.stamp_ns for f in frames}, frames[0].stamp_ns - 1_000_000_000)
+                client = _make_client(context, session, record, out / "frames",
+                                      {f.stamp_ns: f.stem for f in frames})
+                spinner.executor.add_node(client)
+                spinner.start()
+                publisher = client.create_publisher(Image, "image", QoSProfile(depth=5))
+                _wait_for_node(node, session, publisher, frames[0])
+                scores = _play(node, session, publisher, frames, settings.detector)
+            finally:
+                spinner.stop()  # no callback writes to the bag once it is being closed, even after an error
     finally:
-        executor.shutdown()
+        spinner.executor.shutdown()
         rclpy.try_shutdown(context=context)
     return scores, len(frames)
 
