@@ -262,7 +262,6 @@ def _play_and_record(node: NodeProcess, out: Path, params: Path) -> tuple[list[F
             finally:
                 spinner.stop()  # no callback writes to the bag once it is being closed, even after an error
     finally:
-        spinner.executor.shutdown()
         rclpy.try_shutdown(context=context)
     return scores, len(frames)
 

@@ -97,7 +97,7 @@ def photometric(image: np.ndarray, rng: np.random.Generator, config: AugmentConf
 
 
 def blur_and_erase(out: np.ndarray, rng: np.random.Generator, config: AugmentConfig) -> np.ndarray:
-    """Gaussian blur and random erasing of a jittered view, each with its probability (in place)."""
+    """Gaussian blur and random erasing of a jittered view, each with its probability (erasing in place)."""
     if rng.random() < config.blur_prob:
         out = cv2.GaussianBlur(out, (0, 0), rng.uniform(*config.blur_sigma))
     if rng.random() < config.erase_prob:

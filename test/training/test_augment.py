@@ -76,7 +76,7 @@ def test_photometric_keeps_shape_and_type_and_changes_pixels() -> None:
 
 def test_colour_jitter_as_one_matrix_matches_the_float_passes_within_one_grey_level() -> None:
     """The one-pass jitter against today's seven float passes (`photometric_reference`): the same
-    draws, so only rounding differs (round against truncate, float32 against float64)."""
+    draws, so only rounding differs (cv2 rounds where the float form truncated)."""
     config = AugmentConfig(blur_prob=0.0, erase_prob=0.0, brightness=0.5, contrast=0.5, saturation=0.8)
     for seed in range(20):
         image = np.random.default_rng(seed).integers(0, 256, (48, 40, 3), dtype=np.uint8)
