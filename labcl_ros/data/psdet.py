@@ -236,9 +236,11 @@ def strip_offset(side: str) -> int:
     raise ValueError(f"side must be 'left' or 'right', got {side!r}")
 
 
-def to_canvas(image_bgr: np.ndarray, points: np.ndarray, side: str) -> tuple[np.ndarray, GroundTruth]:
+def to_canvas(image_bgr: np.ndarray, points: np.ndarray, side: str, directions: np.ndarray | None = None
+              ) -> tuple[np.ndarray, GroundTruth]:
     """The strip placed in a black 600 x 600 canvas, and its points as position-only ground truth
-    in normalised canvas coordinates (shape SHAPE_UNKNOWN, direction NaN, no slots)."""
+    in normalised canvas coordinates (shape SHAPE_UNKNOWN, no slots; direction NaN unless
+    `directions` gives pseudo-labels, NaN where unknown: the canvas only shifts, so angles hold)."""
     if image_bgr.shape != (STRIP_HEIGHT, STRIP_WIDTH, 3):
         raise ValueError(f"a strip must be {STRIP_HEIGHT} x {STRIP_WIDTH} x 3 (load_strip resizes half-size "
                          f"copies), got {image_bgr.shape}")
@@ -250,7 +252,7 @@ def to_canvas(image_bgr: np.ndarray, points: np.ndarray, side: str) -> tuple[np.
     junctions = Junctions(
         x=(points[:, 0] + offset) / CANVAS,
         y=points[:, 1] / CANVAS,
-        direction=np.full(n, math.nan),
+        direction=np.full(n, math.nan) if directions is None else np.asarray(directions, dtype=np.float64),
         shape=np.full(n, SHAPE_UNKNOWN),
         score=np.ones(n),
     )

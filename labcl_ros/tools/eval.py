@@ -4,6 +4,7 @@ Three modes:
   labcl_eval --data DIR --checkpoint PATH --out DIR   detect with the `Detector`, then score
   labcl_eval --gt DIR --pred DIR [--out DIR]          score prediction files of any detector
   labcl_eval --psdet DIR --checkpoint PATH [--out DIR]  detect on PSDet strips, score positions only
+  labcl_eval --pseudo-directions --data DIR | --psdet DIR  check the paint-read direction pseudo-labels
 
 Detections are decoded down to a low score (--sweep-floor) so the precision-recall curve can
 sweep the threshold; precision and recall are reported at the operating threshold: --threshold,
@@ -23,6 +24,10 @@ Junction NMS commutes with the threshold, so the junctions at the operating poin
 car, detected there, its junctions mapped back to the strip and scored by position only
 (labcl_ros.evaluation.positions: 10 px, one to one; the decoder's top and bottom band left out),
 with a row per drive and an overall row.
+
+--pseudo-directions runs no model: it reads junction directions from the paint as training does
+for PSDet strips (labcl_ros.data.pseudo_labels) and scores them against the labels of --data
+(error per category), or counts how many --psdet junctions get one (per drive).
 """
 
 from __future__ import annotations
@@ -68,6 +73,7 @@ from labcl_ros.evaluation.positions import (
     summarise_positions,
     summarise_positions_by_group,
 )
+from labcl_ros.evaluation.pseudo_labels import DirectionLabelScore, format_direction_scores, labelled_directions
 from labcl_ros.evaluation.report import (
     KINDS,
     format_categories,
@@ -119,7 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
                "  labcl_eval --data ps2.0 --checkpoint model.pt --out runs/eval\n"
                "  labcl_eval --gt ps2.0 --pred runs/eval/predictions --out runs/rescore\n"
                "  labcl_eval --psdet ../shared/psdet --checkpoint model.pt --max-per-drive 100\n"
-               "  labcl_eval --data val --checkpoint model.pt --out runs/val --sweep 0.9 0.95 0.98 0.99",
+               "  labcl_eval --data val --checkpoint model.pt --out runs/val --sweep 0.9 0.95 0.98 0.99\n"
+               "  labcl_eval --pseudo-directions --data data_synth_test",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     detect = parser.add_argument_group("detect and score")
@@ -145,6 +152,10 @@ def build_parser() -> argparse.ArgumentParser:
                             f"(default: the validation drives {', '.join(DEFAULT_VAL_DRIVES)})")
     psdet.add_argument("--max-per-drive", type=int, default=None, metavar="N",
                        help="score N strips per drive, spread evenly over it (its frames are consecutive)")
+    pseudo = parser.add_argument_group("check the direction pseudo-labels (no model)")
+    pseudo.add_argument("--pseudo-directions", action="store_true",
+                        help="read directions from the paint as training does for PSDet strips: with --data score "
+                             "them against the labels, with --psdet count how many junctions get one")
     common = parser.add_argument_group("common")
     common.add_argument("--split", default="testing", choices=["testing", "training"],
                         help="dataset split (default: testing)")
@@ -175,7 +186,9 @@ def main(argv: list[str] | None = None) -> int:
                      "or --psdet (detect on PSDet strips)")
     if scoring and (args.gt is None or args.pred is None):
         parser.error("--gt and --pred go together")
-    if args.data is not None and args.out is None:
+    if args.pseudo_directions and scoring:
+        parser.error("--pseudo-directions goes with --data or --psdet")
+    if args.data is not None and args.out is None and not args.pseudo_directions:
         parser.error("--data needs --out for the predictions and the summary")
     if args.batch_size < 1 or (args.max_images is not None and args.max_images < 1):
         parser.error("--batch-size and --max-images must be at least 1")
@@ -186,6 +199,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.max_per_drive is not None and args.max_per_drive < 1:
         parser.error("--max-per-drive must be at least 1")
     try:
+        if args.pseudo_directions:
+            _check_pseudo_directions(args)
+            return 0
         detector_config = load_detector_params(args.params) if args.params else DetectorConfig()
         threshold, source = operating_threshold(args, detector_config)
         if args.sweep is not None and not all(0.0 <= t <= 1.0 for t in args.sweep):
@@ -344,6 +360,45 @@ def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorC
                    "threshold_source": threshold_source, "sweep_floor": config.sweep_floor,
                    **position_summary_dict(overall, by_drive, position_config), "sweep": sweep, "skipped": skipped}
         write_json(args.out / "summary.json", summary)
+        print(f"wrote {args.out / 'summary.json'}")
+
+
+def _check_pseudo_directions(args: argparse.Namespace) -> None:
+    from labcl_ros.data.pseudo_labels import paint_directions, side_normal
+
+    skipped: list[str]
+    if args.data is not None:
+        index = _index(args.data, args.split, args.max_images)
+        skipped, groups = list(index.skipped), {}
+        for sample in index.samples:
+            loaded, bad = load_samples([sample])
+            skipped += bad
+            for _, image, truth in loaded:
+                directions = labelled_directions(image, truth.junctions)
+                for group in ("all", sample.category):
+                    groups.setdefault(group, DirectionLabelScore(group)).add(directions, truth.junctions.direction)
+        title = f"direction pseudo-labels against the labels of {args.data} ({args.split})"
+    else:
+        samples, skipped, _ = _psdet_selection(args.psdet, args.drives, args.max_per_drive)
+        groups = {}
+        for sample in samples:
+            loaded, bad = load_strips([sample])
+            skipped += bad
+            for _, image, points in loaded:
+                directions = paint_directions(image, points, side_normal(sample.side))[0]
+                for group in ("all", sample.drive):
+                    groups.setdefault(group, DirectionLabelScore(group)).add(directions)
+        title = f"direction pseudo-labels on the PSDet strips of {args.psdet} (no direction labels: coverage only)"
+    if not groups:
+        raise EvalError(f"no image could be read ({len(skipped)} files skipped)")
+    rows = [groups.pop("all")] + [groups[name] for name in sorted(groups) if name]
+    print(title)
+    print(format_direction_scores(rows))
+    _print_skipped(skipped, args.out)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_json(args.out / "summary.json", {"mode": "pseudo_directions", "rows": [row.as_dict() for row in rows],
+                                               "skipped": skipped})
         print(f"wrote {args.out / 'summary.json'}")
 
 

@@ -102,6 +102,9 @@ class DataSource:
     val_drives: list[str] | None = None
     max_images: int | None = None  # ps2: the first N by name; psdet: N spread evenly over the drives
     max_val_images: int | None = None  # ps2: the first N; psdet: N per validation drive, spread evenly
+    # psdet: directions read from the paint (labcl_ros.data.pseudo_labels) for the training strips;
+    # pseudo-labels, not truth, so off unless asked for. Shapes stay unknown either way.
+    pseudo_directions: bool = False
 
     def validate(self) -> None:
         if self.format not in DATA_FORMATS:

@@ -30,6 +30,7 @@ from labcl_ros.data.psdet import (
     strip_offset,
     to_canvas,
 )
+from labcl_ros.data.pseudo_labels import paint_directions, side_normal
 from labcl_ros.structures import SHAPE_L
 from labcl_ros.training.augment import photometric, random_view
 from labcl_ros.training.config import DataSource, TrainConfig
@@ -65,6 +66,13 @@ def strips_per_drive(items: list[LoadedSample]) -> dict[str, int]:
     return dict(sorted(counts.items()))
 
 
+def strip_directions(items: list[LoadedSample]) -> dict[str, int]:
+    """How many PSDet training junctions carry a (pseudo-labelled) direction, of how many."""
+    strips = [item for item in items if isinstance(item.sample, StripSample)]
+    return {"with_direction": sum(int(np.isfinite(item.truth.junctions.direction).sum()) for item in strips),
+            "junctions": sum(len(item.truth.junctions) for item in strips)}
+
+
 def _cache(image_bgr: np.ndarray, side: int | None) -> np.ndarray:
     """RGB, resized to side x side as the Detector resizes (labels are normalised, so they hold)."""
     rgb = image_bgr[..., ::-1]
@@ -85,15 +93,18 @@ def _load(samples: list[Sample], side: int | None, keep_images: bool) -> tuple[l
     return items, skipped
 
 
-def _load_strips(samples: list[StripSample], side: int, as_band: bool) -> tuple[list[LoadedSample], list[str]]:
+def _load_strips(samples: list[StripSample], side: int, as_band: bool, pseudo_directions: bool = False
+                 ) -> tuple[list[LoadedSample], list[str]]:
     """Strips in their canvas, resized to side x side; `as_band` keeps only the covered columns
-    (a third of the memory), which `canvas_image` puts back in place."""
+    (a third of the memory), which `canvas_image` puts back in place. With `pseudo_directions`
+    the junctions get the directions read from the paint (NaN where unsure)."""
     items, skipped = [], []
     for sample in samples:
         loaded, bad = load_strips([sample])
         skipped += bad
         for s, image, points in loaded:
-            canvas, truth = to_canvas(image, points, s.side)
+            directions = paint_directions(image, points, side_normal(s.side))[0] if pseudo_directions else None
+            canvas, truth = to_canvas(image, points, s.side, directions)
             cached = _cache(canvas, side)
             band = None
             if as_band:
@@ -187,7 +198,8 @@ def _psdet_source(source: DataSource, config: TrainConfig, with_validation: bool
     train_samples, val_samples = split_by_drive(index.samples, source.val_drives or DEFAULT_VAL_DRIVES)
     train_samples = spread_evenly(train_samples, source.max_images)
     val_samples = spread_per_drive(val_samples, source.max_val_images)
-    train, bad = _load_strips(train_samples, round(config.model.input_size * config.cache_scale), as_band=True)
+    train, bad = _load_strips(train_samples, round(config.model.input_size * config.cache_scale), as_band=True,
+                              pseudo_directions=source.pseudo_directions)
     skipped = list(index.skipped) + bad
     val, bad = _load_strips(val_samples if with_validation else [], config.model.input_size, as_band=False)
     return train, val, skipped + bad

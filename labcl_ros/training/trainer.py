@@ -38,6 +38,7 @@ from labcl_ros.training.data import (
     class_frequencies,
     load_sources,
     load_splits,
+    strip_directions,
     strips_per_drive,
 )
 from labcl_ros.training.distributed import (
@@ -131,6 +132,10 @@ class Trainer:
             for line in summarise_skipped(self.splits.skipped):
                 self.log(f"skipped {line}")
             self.log(f"skipped {len(self.splits.skipped)} files in all, each listed in {self.out_dir / 'skipped.txt'}")
+        directions = strip_directions(self.splits.train)
+        if any(source.pseudo_directions for source in config.data) and self.context.is_main:
+            self.log(f"pseudo-directions: {directions['with_direction']} of {directions['junctions']} PSDet training "
+                     "junctions have a direction read from the paint")
         checkpoint = load_checkpoint(resume) if resume else None
         if checkpoint is not None and checkpoint.training_state is None:
             raise ResumeError(f"{resume}: holds no training state (an inference-only model cannot be resumed)")
@@ -242,6 +247,7 @@ class Trainer:
             "init": self.init_from,
             "train_images": len(self.splits.train),
             "psdet_training_strips": strips_per_drive(self.splits.train),
+            "psdet_training_directions": strip_directions(self.splits.train),
             "val_images": len(self.splits.val),
             "val_source": self.splits.val_source,
         }

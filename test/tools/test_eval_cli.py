@@ -252,6 +252,7 @@ def test_no_labels_or_missing_folders_are_clear_errors(tmp_path: Path, capsys: p
     ["--psdet", "p", "--max-images", "3"],
     ["--gt", "a", "--pred", "b", "--sweep", "1.5"],
     ["--data", "c", "--out", "d", "--drives", "all"],
+    ["--pseudo-directions", "--gt", "a", "--pred", "b"],
 ])
 def test_bad_argument_combinations_exit_with_usage(argv: list[str], capsys: pytest.CaptureFixture) -> None:
     with pytest.raises(SystemExit) as exit_info:
@@ -438,3 +439,53 @@ def test_psdet_unknown_drives_and_missing_roots_are_clear_errors(tmp_path: Path,
     assert "Oblique/nope_R" in capsys.readouterr().err
     assert main(["--psdet", str(tmp_path / "absent")]) == 2
     assert "absent" in capsys.readouterr().err
+
+
+# --pseudo-directions: directions read from the paint, scored against labels or counted on strips.
+
+def paint_label_points(path: Path) -> None:
+    """LABEL_POINTS painted: an entrance line at x = 150 and a separator running right from each."""
+    image = np.full((600, 600, 3), 90, np.uint8)
+    cv2.line(image, (150, 100), (150, 460), (235, 235, 235), 7)
+    for x, y, _, _ in LABEL_POINTS:
+        cv2.line(image, (x, y), (x + 120, y), (235, 235, 235), 7)
+    assert cv2.imwrite(str(path), image)
+
+
+def test_pseudo_directions_against_labels_per_category(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    root, out = tmp_path / "data", tmp_path / "out"
+    make_dataset(root, {"painted": ["p1", "p2"], "bare": ["b1"]})
+    for stem in ("p1", "p2"):
+        for folder in ("all", "painted"):
+            paint_label_points(root / "testing" / folder / f"{stem}.jpg")
+    (root / "testing" / "all" / "broken.jpg").write_bytes(b"not a jpeg")
+    (root / "testing" / "all" / "broken.json").write_text("{}")
+    assert main(["--pseudo-directions", "--data", str(root), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    rows = {line.split()[0]: line.split() for line in printed.splitlines() if line.split()}
+    assert rows["all"][1:3] == ["6", "0.667"] and float(rows["all"][3]) < 3.0  # median error, degrees
+    assert rows["all"][4:] == ["1.000", "1.000"]
+    assert rows["painted"][1:3] == ["4", "1.000"] and rows["bare"][1:3] == ["2", "0.000"]
+    assert rows["bare"][3:] == ["-", "-", "-"]  # nothing labelled, so no error to give
+    assert "broken.jpg" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["mode"] == "pseudo_directions" and summary["rows"][0]["labelled"] == 4
+    assert any("broken.jpg" in line for line in summary["skipped"])
+
+
+def test_pseudo_directions_on_psdet_strips_count_coverage_per_drive(tmp_path: Path,
+                                                                    capsys: pytest.CaptureFixture) -> None:
+    root = tmp_path / "psdet"
+    make_psdet(root)  # white dots, no lines: nothing to read
+    write_psdet_strip(root, "Grass/p_L", "000001", [(150.0, 300.0)], False)
+    image = np.full((600, 192, 3), 60, np.uint8)
+    cv2.line(image, (150, 150), (150, 450), (235, 235, 235), 7)
+    cv2.line(image, (150, 300), (20, 300), (235, 235, 235), 7)  # away from the car, on the right edge
+    assert cv2.imwrite(str(root / "Grass" / "p_L" / "000001.jpg"), image)
+    assert main(["--pseudo-directions", "--psdet", str(root), "--drives", "all"]) == 0
+    printed = capsys.readouterr().out
+    rows = {line.split()[0]: line.split() for line in printed.splitlines() if line.split()}
+    assert rows["Grass/p_L"][1:] == ["1", "1.000"]
+    assert rows["Oblique/d_R"][1:] == ["6", "0.000"] and rows["Grass/g_L"][1:] == ["3", "0.000"]
+    assert rows["all"][1:] == ["10", "0.100"]
+    assert "000009.xml" in printed  # the malformed label, skipped by name

@@ -13,8 +13,10 @@ import numpy as np
 import pytest
 import torch
 
+from labcl_ros.data.dataset import make_grid_targets
 from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
 from labcl_ros.model.network import TRAINING_ONLY_PREFIXES, LaBCLNet
+from labcl_ros.structures import SHAPE_UNKNOWN
 from labcl_ros.training.config import DataSource
 from labcl_ros.training.data import TARGET_NAMES, MixedSampler, _load_strips, canvas_image, load_sources
 from labcl_ros.training.ship import ship_model
@@ -94,6 +96,29 @@ def test_psdet_sources_split_by_drive_and_carry_position_only_labels(make_config
     (whole,), _ = _load_strips([psdet_train[0].sample], side, as_band=False)
     assert band.image_rgb.shape[1] < side / 2
     assert np.array_equal(canvas_image(band, side), whole.image_rgb)
+
+
+def test_pseudo_directions_label_the_painted_separators_and_reach_the_direction_targets(
+        make_config, synthetic_data: Path, strips: Path, tmp_path: Path) -> None:
+    config = mixed_config(make_config, synthetic_data, strips)
+    config.data[1] = dataclasses.replace(config.data[1], pseudo_directions=True)
+    logged: list[str] = []
+    trainer = Trainer(config, None, tmp_path, progress=False, log=logged.append)
+    psdet_train = trainer.splits.train[trainer.splits.source_sizes[0]:]
+    grid = config.model.grid_size
+    for item in psdet_train:
+        junctions = item.truth.junctions
+        known = make_grid_targets(junctions, grid).direction_known.sum()
+        if item.sample.side == "left":  # the drawn separators run left, away from the car on the right
+            assert np.all(np.cos(junctions.direction) < -0.99) and known == 2
+        else:  # a right strip looks right of its points, where nothing is painted
+            assert np.isnan(junctions.direction).all() and known == 0
+        assert np.all(junctions.shape == SHAPE_UNKNOWN)  # shapes stay unknown
+    assert trainer.metadata()["psdet_training_directions"] == {"with_direction": 6, "junctions": 12}
+    assert "pseudo-directions: 6 of 12 PSDet training junctions have a direction read from the paint" in logged
+    # Off by default: the same strips carry no direction.
+    plain = load_sources(mixed_config(make_config, synthetic_data, strips).data, config)
+    assert all(np.isnan(item.truth.junctions.direction).all() for item in plain.train[plain.source_sizes[0]:])
 
 
 def _batch(trainer: Trainer) -> dict[str, torch.Tensor]:
