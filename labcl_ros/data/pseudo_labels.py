@@ -4,7 +4,8 @@ A junction's direction is the way its separating line runs from the entrance int
 away from the car. At a labelled point the separating line is a bright painted stripe, so the
 direction is the ray from the point, within `max_deviation_deg` of the outward normal (the
 entrance line itself runs near +-90 degrees from it and is left out), along which the paint is
-brighter than on both sides. Where no ray is bright enough by `min_contrast` grey levels the
+brighter than on both sides, less what the ray opposite it shows (the entrance line of a T runs
+on through the point; the separating line ends there). Where no ray is bright enough by `min_contrast` grey levels the
 direction stays unknown (NaN), and the training masks leave that cell out of the direction loss.
 
 This is a guess, not truth: it is off for worn paint, shadows and stitching seams, which is why
