@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labcl_ros.data.pseudo_labels import DEFAULT_PAINT_DIRECTIONS, PaintDirectionConfig, paint_directions
+from labcl_ros.evaluation.positions import PositionConfig, PositionResult, in_band
 from labcl_ros.structures import Junctions
 
 
@@ -69,6 +70,19 @@ def labelled_directions(image_bgr: np.ndarray, junctions: Junctions,
     directions = np.full(len(junctions), math.nan)
     directions[known] = paint_directions(image_bgr, points, slot_side_normal(junctions.direction[known]), config)[0]
     return directions
+
+
+def matched_against_pseudo_labels(result: PositionResult, predicted_v: np.ndarray, predicted_directions: np.ndarray,
+                                  labelled_v: np.ndarray, pseudo_directions: np.ndarray, config: PositionConfig,
+                                  threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """For the predictions at or above `threshold` that matched a label by position: (their
+    directions, the paint-read directions of their labels, NaN where none was read). The band
+    filter is `match_positions`'s, so the indices line up."""
+    predicted = np.asarray(predicted_directions, dtype=np.float64)[~in_band(predicted_v, config)]
+    pseudo = np.asarray(pseudo_directions, dtype=np.float64)[~in_band(labelled_v, config)]
+    match = result.match
+    chosen = (match.matched_label >= 0) & (match.scores >= threshold)
+    return predicted[chosen], pseudo[match.matched_label[chosen]]
 
 
 def _cell(value: object, digits: str) -> str:

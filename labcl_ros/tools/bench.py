@@ -55,6 +55,7 @@ from labcl_ros.detector import Detector, DeviceError, default_model_path
 from labcl_ros.imaging import SUPPORTED_ENCODINGS
 from labcl_ros.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from labcl_ros.model.network import InferenceNet, LaBCLNet, ModelConfig
+from labcl_ros.ros.fastdds import large_shm_profile, profile_environment
 
 PROG = "labcl_bench"
 LOG = logging.getLogger(__name__)
@@ -204,13 +205,15 @@ def node_backend_parameter() -> bool:
 
 
 def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, backend: str, runs: int, warmup: int,
-                 rate_hz: float, threads: int) -> dict[str, Any]:
+                 rate_hz: float, threads: int, profile: Path | None = None) -> dict[str, Any]:
     """End to end through the real `labcl_node` in its own process: a frame published
     (reliable, over DDS on this host) to its junctions and slots received back.
 
     Closed loop first (the next frame goes out when the last one is answered: pure latency),
     then open loop at `rate_hz` (camera-like: how many frames are answered, and how late).
-    Topics live under /labcl_bench, so a live node in the same ROS domain is never fed."""
+    Topics live under /labcl_bench, so a live node in the same ROS domain is never fed. Both
+    processes get the Fast DDS `profile` (the launch file's large shared-memory one by default),
+    this one only when it starts its first participant here: Fast DDS reads it once per process."""
     if not node_available():
         raise BenchError("--node is not available: the perception node (labcl_ros.tools.node) is not in this "
                          "installation")
@@ -223,7 +226,8 @@ def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, backend:
     from labcl_ros.ros.spinning import BackgroundSpin
 
     topics = {name: f"{NODE_NAMESPACE}/{name}" for name in ("image", "junctions", "slots", "diagnostics")}
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+    transport = profile_environment(profile)
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads), **transport)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     command = [sys.executable, "-m", "labcl_ros.tools.node", "--ros-args", "-p", f"model_path:={choice.checkpoint}",
                "-p", "device:=cpu", "-r", f"image:={topics['image']}", "-r", f"junctions:={topics['junctions']}",
@@ -236,8 +240,17 @@ def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, backend:
         LOG.warning("labcl_node has no 'backend' parameter: it runs the torch backend")
         backend = "torch"
     context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("labcl_bench", context=context)
+    saved = {name: os.environ.get(name) for name in transport}
+    os.environ.update(transport)
+    try:
+        rclpy.init(context=context)
+        node = rclpy.create_node("labcl_bench", context=context)
+    finally:  # this process's environment is the caller's again (the node has its own)
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
     answered: dict[int, list[float]] = {}
     lock = threading.Condition()
 
@@ -319,6 +332,7 @@ def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, backend:
                       **({"latency_ms": Timing.of(open_loop).as_dict()} if open_loop else {})},
         "image": f"{raw.width} x {raw.height} {raw.encoding}, reliable",
         "backend": backend,
+        "fastdds_profile": str(profile) if transport else "Fast DDS defaults",
     }
     return result
 
@@ -352,7 +366,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         slot_rules = compare_slot_rules(SLOT_RULE_COUNTS, args.runs, args.warmup)
         ablation_rows = ablation(detector, network, image, args.runs, args.warmup) if args.ablation else None
         node = (node_latency(choice, image, args.encoding, args.backend, args.runs, args.warmup, args.node_rate,
-                             threads) if args.node else None)
+                             threads, args.fastdds_profile) if args.node else None)
     junctions = len(detector.detect(image).junctions)
     if node is not None:
         # What the node adds over converting and detecting in this process; both sides ran on the
@@ -498,7 +512,8 @@ def format_report(report: dict[str, Any]) -> str:
         closed, open_loop = node["closed_loop_ms"], node["open_loop"]
         lines += [
             "",
-            f"node      {node['image']}, {node['backend']} backend, published to junctions and slots received:",
+            f"node      {node['image']}, {node['backend']} backend, published to junctions and slots received "
+            f"(Fast DDS profile: {node['fastdds_profile']}):",
             f"          closed loop {closed['median_ms']:.2f} ms median, {closed['p95_ms']:.2f} ms p95 "
             f"({node['closed_loop_fps']:.1f} frames per second; target >= {node['targets']['fps']:.0f})",
             f"          open loop at {open_loop['rate_hz']:.0f} Hz: {open_loop['answered']} of {open_loop['sent']} "
@@ -560,6 +575,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--ablation", action="store_true", help="time each torch backend option and onnxruntime")
     parser.add_argument("--node", action="store_true",
                         help="also measure end to end through the real labcl_node process over DDS on this host")
+    parser.add_argument("--fastdds-profile", type=Path, default=large_shm_profile(),
+                        help="Fast DDS profile of both processes with --node (default: config/fastdds_large_shm.xml, "
+                             "as the launch file runs the node); 'none' for Fast DDS's defaults")
     parser.add_argument("--node-rate", type=float, default=30.0,
                         help="frame rate of the open-loop part of --node (default 30 Hz, the issue's target)")
     parser.add_argument("--train", action="store_true",
@@ -586,7 +604,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--precision, --no-fuse-bn and --no-channels-last apply to the torch backend only")
     try:
         report = run_train(args) if args.train else run(args)
-    except (BenchError, ConfigError, CheckpointError, DeviceError, BackendUnavailableError, ValueError) as exc:
+    except (BenchError, ConfigError, CheckpointError, DeviceError, BackendUnavailableError, ValueError,
+            FileNotFoundError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     report["command"] = " ".join([PROG, *(sys.argv[1:] if argv is None else argv)])

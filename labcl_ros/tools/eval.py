@@ -62,6 +62,7 @@ from labcl_ros.data.psdet import (
     spread_per_drive,
     to_canvas,
 )
+from labcl_ros.data.pseudo_labels import paint_directions, side_normal
 from labcl_ros.evaluation.matching import EvalConfig
 from labcl_ros.evaluation.metrics import ImageResult, evaluate_image, summarise, summarise_by_category
 from labcl_ros.evaluation.positions import (
@@ -73,7 +74,12 @@ from labcl_ros.evaluation.positions import (
     summarise_positions,
     summarise_positions_by_group,
 )
-from labcl_ros.evaluation.pseudo_labels import DirectionLabelScore, format_direction_scores, labelled_directions
+from labcl_ros.evaluation.pseudo_labels import (
+    DirectionLabelScore,
+    format_direction_scores,
+    labelled_directions,
+    matched_against_pseudo_labels,
+)
 from labcl_ros.evaluation.report import (
     KINDS,
     format_categories,
@@ -331,22 +337,33 @@ def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorC
     position_config.validate()
     detector, _, checkpoint = _make_detector(args, detector_config, config)
     results: list[PositionResult] = []
+    directions: dict[str, DirectionLabelScore] = {}
     with tqdm(total=len(samples), desc="detect", unit="strip", disable=None, file=sys.stderr) as progress:
         for batch in _chunks(samples, args.batch_size):
             loaded, bad = load_strips(list(batch))
             skipped.extend(bad)
             placed = [to_canvas(image, points, sample.side)[0] for sample, image, points in loaded]
-            for (sample, _, points), detection in zip(loaded, detector.detect_batch(placed)):
+            for (sample, image, points), detection in zip(loaded, detector.detect_batch(placed)):
                 u, v = from_canvas(detection.junctions.x, detection.junctions.y, sample.side)
-                results.append(match_positions(np.stack([u, v], axis=1), detection.junctions.score, points,
-                                               position_config, f"{sample.drive}/{sample.image_path.stem}",
-                                               sample.drive))
+                result = match_positions(np.stack([u, v], axis=1), detection.junctions.score, points,
+                                         position_config, f"{sample.drive}/{sample.image_path.stem}", sample.drive)
+                results.append(result)
+                predicted, pseudo = matched_against_pseudo_labels(
+                    result, v, detection.junctions.direction, points[:, 1],
+                    paint_directions(image, points, side_normal(sample.side))[0], position_config,
+                    config.score_threshold)
+                for group in ("all", sample.drive):
+                    directions.setdefault(group, DirectionLabelScore(group)).add(pseudo, predicted)
             progress.update(len(batch))
     if not results:
         raise EvalError(f"no strip could be scored ({len(skipped)} files skipped)")
     overall = summarise_positions(results, config.score_threshold)
     by_drive = summarise_positions_by_group(results, config.score_threshold)
     print(format_positions(overall, by_drive, position_config))
+    direction_rows = [directions.pop("all")] + [directions[name] for name in sorted(directions)]
+    print("directions of the matched junctions against the directions read from the paint (pseudo-labels, "
+          "not labels; labelled: the share the paint gave one)")
+    print(format_direction_scores(direction_rows))
     sweep = [sweep_row(t, {"positions": summarise_positions(results, t).junctions.operating})
              for t in args.sweep or []]
     if sweep:
@@ -358,14 +375,14 @@ def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorC
                    "max_per_drive": args.max_per_drive, "params": str(args.params) if args.params else None,
                    "device": str(detector.device), "threshold": config.score_threshold,
                    "threshold_source": threshold_source, "sweep_floor": config.sweep_floor,
-                   **position_summary_dict(overall, by_drive, position_config), "sweep": sweep, "skipped": skipped}
+                   **position_summary_dict(overall, by_drive, position_config),
+                   "directions_against_pseudo_labels": [row.as_dict() for row in direction_rows],
+                   "sweep": sweep, "skipped": skipped}
         write_json(args.out / "summary.json", summary)
         print(f"wrote {args.out / 'summary.json'}")
 
 
 def _check_pseudo_directions(args: argparse.Namespace) -> None:
-    from labcl_ros.data.pseudo_labels import paint_directions, side_normal
-
     skipped: list[str]
     if args.data is not None:
         index = _index(args.data, args.split, args.max_images)

@@ -33,9 +33,9 @@ import cv2
 import numpy as np
 
 from labcl_ros.imaging import ImageDecodeError, decode_compressed, decode_raw, encode_compressed, encode_raw
+from labcl_ros.ros.fastdds import large_shm_profile, use_fastdds_profile
 
 PROG = "python -m labcl_ros.tools.stress"
-LARGE_SHM_PROFILE = Path(__file__).resolve().parents[2] / "config" / "fastdds_large_shm.xml"
 NODE_NAME = "labcl_node"
 # A 20000 x 20000 JPEG header over a few hundred bytes: the decoder must refuse it unallocated.
 BOMB_SIDE = 20000
@@ -732,8 +732,7 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument("--json", type=Path, help="also write the summary as JSON to this file")
     common.add_argument("--log-dir", type=Path, help="keep the node's log here")
     common.add_argument("--warmup", type=float, default=2.0, help="seconds of frames before measuring (default 2)")
-    common.add_argument("--fastdds-profile", type=Path,
-                        default=LARGE_SHM_PROFILE if LARGE_SHM_PROFILE.is_file() else None,
+    common.add_argument("--fastdds-profile", type=Path, default=large_shm_profile(),
                         help="Fast DDS profile of this (publishing) process, as a camera driver should use for "
                              "large frames (default: config/fastdds_large_shm.xml); 'none' for Fast DDS defaults")
     overload = sub.add_parser("overload", parents=[common], help="frames faster than the model: 100 Hz for a minute")
@@ -787,23 +786,13 @@ def run(args: argparse.Namespace) -> dict:
     return {"mode": "fuzz", **results}
 
 
-def use_fastdds_profile(profile: Path | None) -> None:
-    """Give this process's participant the profile (before rclpy starts); the node keeps its own."""
-    if profile is None or str(profile) == "none":
-        return
-    if not profile.is_file():
-        raise StressError(f"{profile}: Fast DDS profile not found")
-    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
-    os.environ["RMW_FASTRTPS_USE_QOS_FROM_XML"] = "0"  # the QoS stays the one set in code
-
-
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     try:
         use_fastdds_profile(getattr(args, "fastdds_profile", None))
         summary = run(args)
-    except StressError as exc:
+    except (StressError, FileNotFoundError) as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

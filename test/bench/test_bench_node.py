@@ -19,4 +19,17 @@ def test_node_round_trip_is_measured(tiny_checkpoint, tmp_path, capsys):
     assert node["closed_loop_ms"]["runs"] == 3 and node["closed_loop_ms"]["median_ms"] > 0
     assert node["open_loop"]["sent"] == 3 and 1 <= node["open_loop"]["answered"] <= 3
     assert node["backend"] == "torch" and isinstance(node["added_over_detector_median_ms"], float)
+    assert node["fastdds_profile"].endswith("config/fastdds_large_shm.xml")  # as the launch file runs the node
     assert "closed loop" in capsys.readouterr().out
+
+
+def test_node_round_trip_with_fast_dds_defaults_and_a_missing_profile(tiny_checkpoint, tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert bench.main(["--model", str(tiny_checkpoint), "--node", "--runs", "2", "--warmup", "0", "--threads", "1",
+                       "--batch-sizes", "1", "--fastdds-profile", "none", "--json", str(out)]) == 0
+    node = json.loads(out.read_text())["node"]
+    assert node["fastdds_profile"] == "Fast DDS defaults" and node["closed_loop_ms"]["runs"] == 2
+    assert "Fast DDS profile: Fast DDS defaults" in capsys.readouterr().out
+    assert bench.main(["--model", str(tiny_checkpoint), "--node", "--runs", "2", "--batch-sizes", "1",
+                       "--fastdds-profile", str(tmp_path / "missing.xml")]) == 2
+    assert "missing.xml: Fast DDS profile not found" in capsys.readouterr().err

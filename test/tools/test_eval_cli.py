@@ -350,7 +350,9 @@ def make_psdet(root: Path) -> None:
 
 
 def psdet_rows(printed: str) -> dict[str, list[str]]:
-    return {line.split()[0]: line.split() for line in printed.splitlines()
+    """The position table's rows (the direction table after it has rows per drive too)."""
+    positions = printed.split("directions of the matched junctions")[0]
+    return {line.split()[0]: line.split() for line in positions.splitlines()
             if line.split() and line.split()[0] in ("Oblique/d_R", "Grass/g_L", "overall")}
 
 
@@ -489,3 +491,37 @@ def test_pseudo_directions_on_psdet_strips_count_coverage_per_drive(tmp_path: Pa
     assert rows["Oblique/d_R"][1:] == ["6", "0.000"] and rows["Grass/g_L"][1:] == ["3", "0.000"]
     assert rows["all"][1:] == ["10", "0.100"]
     assert "000009.xml" in printed  # the malformed label, skipped by name
+
+
+def test_psdet_compares_matched_directions_with_the_paint(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                          capsys: pytest.CaptureFixture) -> None:
+    """Two painted junctions whose separators run left (away from the car): a stand-in detector
+    finds both, one pointing left and one down, so one of two agrees with the paint."""
+    from labcl_ros.data.psdet import LEFT_OFFSET
+    from labcl_ros.detector import Detection, Detector
+
+    points = [(150.0, 200.0), (150.0, 400.0)]
+
+    def detect_both(self: Detector, images: list[np.ndarray]) -> list[Detection]:
+        x = np.array([(u + LEFT_OFFSET) / 600 for u, _ in points])
+        y = np.array([v / 600 for _, v in points])
+        found = Junctions(x, y, np.array([math.pi, math.pi / 2]), np.full(2, SHAPE_T), np.full(2, 0.99))
+        return [Detection(found, Slots.empty(), (600, 600)) for _ in images]
+
+    monkeypatch.setattr(Detector, "detect_batch", detect_both)
+    root, out = tmp_path / "psdet", tmp_path / "out"
+    write_psdet_strip(root, "Grass/p_L", "000001", points, False)
+    image = np.full((600, 192, 3), 60, np.uint8)
+    cv2.line(image, (150, 100), (150, 500), (235, 235, 235), 7)
+    for u, v in points:
+        cv2.line(image, (round(u), round(v)), (20, round(v)), (235, 235, 235), 7)
+    assert cv2.imwrite(str(root / "Grass" / "p_L" / "000001.jpg"), image)
+    assert main(["--psdet", str(root), "--checkpoint", str(SHIPPED_MODEL), "--drives", "all", "--device", "cpu",
+                 "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "against the directions read from the paint (pseudo-labels, not labels" in printed
+    rows = json.loads((out / "summary.json").read_text())["directions_against_pseudo_labels"]
+    assert [row["group"] for row in rows] == ["all", "Grass/p_L"]
+    assert rows[0]["junctions"] == 2 and rows[0]["labelled"] == 2
+    assert rows[0]["within_10_deg"] == 0.5 and rows[0]["within_30_deg"] == 0.5
+    assert 40 < rows[0]["median_error_deg"] < 50  # the median of about 0 and 90 degrees
