@@ -9,6 +9,7 @@ run, even one stopped mid-epoch, continues exactly as the uninterrupted run woul
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 import signal
@@ -201,13 +202,17 @@ class Trainer:
     def _initialise(self, path: str | Path) -> None:
         """Weights of another model (the shipped one included) as the starting point."""
         source = load_checkpoint(path)
-        if source.model.config != self.config.model:
-            raise ResumeError(f"{path}: its model config {source.model.config} differs from {self.config.model}")
+        wanted, given = self.config.model, source.model.config
+        # The network is convolutional: the same weights run at another input size (and grid).
+        if dataclasses.replace(given, input_size=wanted.input_size) != wanted:
+            raise ResumeError(f"{path}: its model config {given} differs from {wanted}")
         state = {name: value for name, value in source.model.state_dict().items()
                  if source.has_training_parts or not name.startswith(TRAINING_ONLY_PREFIXES)}
         self.model.load_state_dict(state, strict=False)
         kept = "all parts" if source.has_training_parts else "inference parts; projectors and prototype makers fresh"
-        self.log(f"initialised from {path} ({kept})")
+        resized = (f"; input {given.input_size} px -> {wanted.input_size} px, G {given.grid_size} -> {wanted.grid_size}"
+                   if given.input_size != wanted.input_size else "")
+        self.log(f"initialised from {path} ({kept}{resized})")
 
     @staticmethod
     def _device(requested: str) -> torch.device:

@@ -211,6 +211,15 @@ def test_init_starts_from_a_models_weights_with_fresh_training_parts(make_config
     other = make_config(model=dataclasses.replace(config.model, feature_channels=16))
     with pytest.raises(ResumeError, match="differs"):
         Trainer(other, synthetic_data, tmp_path / "other", progress=False, log=quiet, init=shipped)
+    # Another input size keeps every weight (the network is convolutional) and says so.
+    larger = make_config(model=dataclasses.replace(config.model, input_size=config.model.input_size * 2))
+    logged: list[str] = []
+    grown = Trainer(larger, synthetic_data, tmp_path / "larger", progress=False, log=logged.append, init=shipped)
+    for name, value in grown.model.state_dict().items():
+        if not name.startswith(TRAINING_ONLY_PREFIXES):
+            assert torch.equal(value, expected[name]), name
+    size = config.model.input_size
+    assert any(f"input {size} px -> {2 * size} px" in line for line in logged)
 
 
 def test_a_mixed_run_trains_and_validates_both_kinds(make_config, synthetic_data: Path, strips: Path,
