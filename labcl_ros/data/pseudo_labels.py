@@ -49,8 +49,8 @@ DEFAULT_PAINT_DIRECTIONS = PaintDirectionConfig()
 
 
 def paint_directions(image_bgr: np.ndarray, points: np.ndarray, outward: np.ndarray,
-                     config: PaintDirectionConfig = DEFAULT_PAINT_DIRECTIONS) -> tuple[np.ndarray, np.ndarray]:
-    """(directions in radians, NaN where unsure; stripe contrast in grey levels) of each point.
+                     config: PaintDirectionConfig = DEFAULT_PAINT_DIRECTIONS) -> np.ndarray:
+    """The direction in radians of each point, NaN where no stripe is bright enough.
 
     `points` are (N, 2) continuous pixel coordinates (u, v) (0 at the first pixel's outer edge),
     `outward` the (N,) angle of the normal pointing away from the car (0: +u, pi: -u). Angles are
@@ -59,7 +59,7 @@ def paint_directions(image_bgr: np.ndarray, points: np.ndarray, outward: np.ndar
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     outward = np.broadcast_to(np.asarray(outward, dtype=np.float64), (len(points),))
     if len(points) == 0:
-        return np.zeros(0), np.zeros(0)
+        return np.zeros(0)
     grey = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
     grey = cv2.GaussianBlur(grey, (0, 0), config.blur_sigma_px)
     # Stripe contrast on the whole circle of rays, then the candidates near the outward normal.
@@ -85,7 +85,7 @@ def paint_directions(image_bgr: np.ndarray, points: np.ndarray, outward: np.ndar
     direction = circle[rows, best] + np.clip(np.nan_to_num(shift), -1, 1) * step
     direction = np.arctan2(np.sin(direction), np.cos(direction))
     sure = np.isfinite(strength) & (strength >= config.min_contrast)
-    return np.where(sure, direction, np.nan), np.where(np.isfinite(strength), strength, np.nan)
+    return np.where(sure, direction, np.nan)
 
 
 def _stripe_contrast(grey: np.ndarray, points: np.ndarray, angles: np.ndarray, config: PaintDirectionConfig

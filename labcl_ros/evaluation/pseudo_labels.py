@@ -19,6 +19,7 @@ import numpy as np
 
 from labcl_ros.data.pseudo_labels import DEFAULT_PAINT_DIRECTIONS, PaintDirectionConfig, paint_directions
 from labcl_ros.evaluation.positions import PositionConfig, PositionResult, in_band
+from labcl_ros.slots.rules import angle_diff
 from labcl_ros.structures import Junctions
 
 
@@ -36,7 +37,8 @@ class DirectionLabelScore:
         self.junctions += len(directions)
         self.labelled += int(labelled.sum())
         if truth is not None:
-            self.errors_deg = (self.errors_deg or []) + angle_errors_deg(directions[labelled], truth[labelled]).tolist()
+            errors = np.degrees(angle_diff(directions[labelled], truth[labelled]))
+            self.errors_deg = (self.errors_deg or []) + errors.tolist()
 
     def as_dict(self) -> dict[str, float | int | str | None]:
         row: dict[str, float | int | str | None] = {
@@ -49,10 +51,6 @@ class DirectionLabelScore:
                 "within_10_deg": float((errors <= 10).mean()) if len(errors) else None,
                 "within_30_deg": float((errors <= 30).mean()) if len(errors) else None})
         return row
-
-
-def angle_errors_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.degrees(np.abs((np.asarray(a) - np.asarray(b) + math.pi) % (2 * math.pi) - math.pi))
 
 
 def slot_side_normal(direction: np.ndarray) -> np.ndarray:
@@ -68,7 +66,7 @@ def labelled_directions(image_bgr: np.ndarray, junctions: Junctions,
     height, width = image_bgr.shape[:2]
     points = np.stack([junctions.x * width, junctions.y * height], axis=1)[known]
     directions = np.full(len(junctions), math.nan)
-    directions[known] = paint_directions(image_bgr, points, slot_side_normal(junctions.direction[known]), config)[0]
+    directions[known] = paint_directions(image_bgr, points, slot_side_normal(junctions.direction[known]), config)
     return directions
 
 

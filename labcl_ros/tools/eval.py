@@ -350,7 +350,7 @@ def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorC
                 results.append(result)
                 predicted, pseudo = matched_against_pseudo_labels(
                     result, v, detection.junctions.direction, points[:, 1],
-                    paint_directions(image, points, side_normal(sample.side))[0], position_config,
+                    paint_directions(image, points, side_normal(sample.side)), position_config,
                     config.score_threshold)
                 for group in ("all", sample.drive):
                     directions.setdefault(group, DirectionLabelScore(group)).add(pseudo, predicted)
@@ -402,7 +402,7 @@ def _check_pseudo_directions(args: argparse.Namespace) -> None:
             loaded, bad = load_strips([sample])
             skipped += bad
             for _, image, points in loaded:
-                directions = paint_directions(image, points, side_normal(sample.side))[0]
+                directions = paint_directions(image, points, side_normal(sample.side))
                 for group in ("all", sample.drive):
                     groups.setdefault(group, DirectionLabelScore(group)).add(directions)
         title = f"direction pseudo-labels on the PSDet strips of {args.psdet} (no direction labels: coverage only)"

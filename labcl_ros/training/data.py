@@ -103,7 +103,7 @@ def _load_strips(samples: list[StripSample], side: int, as_band: bool, pseudo_di
         loaded, bad = load_strips([sample])
         skipped += bad
         for s, image, points in loaded:
-            directions = paint_directions(image, points, side_normal(s.side))[0] if pseudo_directions else None
+            directions = paint_directions(image, points, side_normal(s.side)) if pseudo_directions else None
             canvas, truth = to_canvas(image, points, s.side, directions)
             cached = _cache(canvas, side)
             band = None

@@ -133,8 +133,8 @@ class Trainer:
             for line in summarise_skipped(self.splits.skipped):
                 self.log(f"skipped {line}")
             self.log(f"skipped {len(self.splits.skipped)} files in all, each listed in {self.out_dir / 'skipped.txt'}")
-        directions = strip_directions(self.splits.train)
-        if any(source.pseudo_directions for source in config.data) and self.context.is_main:
+        if any(source.pseudo_directions for source in config.data):
+            directions = strip_directions(self.splits.train)
             self.log(f"pseudo-directions: {directions['with_direction']} of {directions['junctions']} PSDet training "
                      "junctions have a direction read from the paint")
         checkpoint = load_checkpoint(resume) if resume else None
