@@ -1,7 +1,8 @@
 # Stage 6 (issue 11, item 7): stage 5 (config/train_cpu_320.yaml) at 384 px instead of 320
 # (output stride 16, so G 24): the protocol's 10 px at 600 px is 6.4 px here against 5.3 px at
-# 320. At 320 px the PSDet validation misses were still mostly localisation: of the labels with a
-# prediction within 20 px, the offsets spread 3 to 6 px with no common bias. Stage 5's weights start
+# 320. At 320 px the PSDet validation misses were still mostly localisation (a one-off check, no
+# project command: offsets to the nearest prediction spread 3 to 6 px, no common bias; and
+# labcl_eval --psdet --sweep 0.3 still left recall at 0.86). Stage 5's weights start
 # it (the network is convolutional; labcl_train --init logs the size change).
 # 9 epochs, 8 at 1e-4 then 1 at 1e-5, a fresh seed: what fits one CPU session at this size.
 #   labcl_synth --out data_synth --count 3000 --seed 1 --test-fraction 0.05
