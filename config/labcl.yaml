@@ -8,7 +8,7 @@ labcl_node:
     model_path: ""               # checkpoint file; empty: the shipped labcl_ros/models/labcl_light_mixed.pt
     device: auto                 # auto, cpu, cuda or cuda:N
     require_device: false        # true: refuse to start without that device instead of using the CPU
-    backend: torch               # torch, or onnx (ONNX Runtime; needs onnx and onnxruntime)
+    backend: auto                # auto (ONNX Runtime on the CPU, torch on CUDA), torch, or onnx
     compressed: false            # true: subscribe to image/compressed (JPEG or PNG)
     qos_reliability: auto        # auto (follow the image publisher), reliable or best_effort
 

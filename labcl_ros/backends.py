@@ -1,17 +1,24 @@
-"""Inference backends for the `Detector`'s forward pass: torch (the default) and ONNX Runtime.
+"""Inference backends for the `Detector`'s forward pass: torch and ONNX Runtime, and 'auto' to choose.
 
 A backend takes the uint8 RGB NCHW batch that `Detector.preprocess` makes and returns the
 packed float32 (B, 6, G, G) map of `LaBCLNet.predict` as numpy. What each CPU option buys is
 measured by `labcl_bench --ablation`. Left out after measuring: torch.compile (no gain on the
 light model, 30 s of compilation at start) and TorchScript freeze + optimize_for_inference
 (within 10 % of fused BN + channels_last, and TorchScript is deprecated in torch 2.13).
+
+'auto' (the default) runs ONNX Runtime on the CPU: in fp32 it beat torch's best fp32 options on
+both CPUs measured (README, Speed). The export it needs is cached between starts (`onnx_cache_file`)
+and checked against torch before use, so a stale or damaged file is exported again, never run.
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
 import io
 import json
 import logging
+import os
 import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -26,12 +33,14 @@ from labcl_ros.config import BACKENDS
 
 LOG = logging.getLogger(__name__)
 PRECISIONS = ("fp32", "bf16", "fp16")
-# Largest absolute difference between the ONNX Runtime and torch fp32 outputs that
-# test/test_backends.py accepts; every channel of the packed map lies in [-1, 1].
+# Largest absolute difference between the ONNX Runtime and torch fp32 outputs that the export
+# check, the cache check and test/test_backends.py accept; every channel of the map lies in [-1, 1].
 ONNX_TOLERANCE = 1e-4
 ONNX_OPSET = 17
 ONNX_INPUT = "images"
 ONNX_OUTPUT = "prediction"
+# Where cached ONNX exports live; default $XDG_CACHE_HOME/labcl_ros (~/.cache/labcl_ros).
+CACHE_DIR_ENV = "LABCL_CACHE_DIR"
 
 
 class Backend(Protocol):
@@ -179,11 +188,76 @@ class OnnxBackend:
         return {"name": self.name, "providers": self.session.get_providers(), "threads": self.threads}
 
 
+def onnx_available() -> bool:
+    return all(importlib.util.find_spec(name) is not None for name in ("onnx", "onnxruntime"))
+
+
+def resolve_backend(name: str, device: torch.device) -> str:
+    """The backend 'auto' stands for: ONNX Runtime on the CPU when it is installed; torch otherwise
+    (on CUDA, where ONNX Runtime's GPU build is untested here)."""
+    if name not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got '{name}'")
+    if name != "auto":
+        return name
+    return "onnx" if device.type == "cpu" and onnx_available() else "torch"
+
+
+def cache_dir() -> Path:
+    if os.environ.get(CACHE_DIR_ENV):
+        return Path(os.environ[CACHE_DIR_ENV])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "labcl_ros"
+
+
+def onnx_cache_file(checkpoint: Path, input_size: int) -> Path:
+    """The cached export of this checkpoint: named by the file's content, so a retrained model
+    never meets the export of an older one under the same name."""
+    digest = hashlib.sha256(checkpoint.read_bytes()).hexdigest()[:16]
+    return cache_dir() / f"{checkpoint.stem}-{digest}-{input_size}px-opset{ONNX_OPSET}.onnx"
+
+
+def _agrees_with_torch(backend: OnnxBackend, network: nn.Module, input_size: int, device: torch.device) -> bool:
+    """One fixed random batch through both: the cache key cannot see a change in the network's code."""
+    generator = torch.Generator().manual_seed(0)
+    batch = torch.randint(0, 256, (1, 3, input_size, input_size), dtype=torch.uint8, generator=generator)
+    with torch.inference_mode():
+        expected = network(batch.to(device)).float().cpu().numpy()
+    got = backend(batch)
+    return got.shape == expected.shape and float(np.abs(got - expected).max()) <= ONNX_TOLERANCE
+
+
+def cached_onnx_backend(network: nn.Module, input_size: int, device: torch.device, cache_file: Path) -> OnnxBackend:
+    """ONNX Runtime on the export kept in `cache_file`, made and stored first when it is missing,
+    damaged or out of date. A cache that cannot be written costs the export at every start, nothing else."""
+    network = network.eval()
+    if cache_file.is_file():
+        try:
+            backend = OnnxBackend(cache_file, device)
+            if _agrees_with_torch(backend, network, input_size, device):
+                return backend
+            LOG.warning("the cached ONNX export %s does not match the network; exporting again", cache_file)
+        except BackendUnavailableError:
+            raise
+        except Exception as exc:  # onnxruntime raises its own exception types for an unreadable file
+            LOG.warning("the cached ONNX export %s cannot be loaded (%s); exporting again", cache_file, exc)
+    model = export_onnx(network, input_size)
+    try:
+        cache_file.parent.mkdir(parents=True, exist_ok=True)
+        partial = cache_file.with_name(f".{cache_file.name}.{os.getpid()}")
+        partial.write_bytes(model)
+        os.replace(partial, cache_file)  # a concurrent start reads the old file or the new, never half of one
+    except OSError as exc:
+        LOG.warning("cannot cache the ONNX export in %s (%s); it is made again at every start",
+                    cache_file.parent, exc.strerror or exc)
+    return OnnxBackend(model, device)
+
+
 def make_backend(name: str, network: nn.Module, input_size: int, device: torch.device,
-                 torch_options: TorchOptions | None = None) -> Backend:
+                 torch_options: TorchOptions | None = None, onnx_cache: Path | None = None) -> Backend:
+    """`name` 'auto' is resolved first (resolve_backend); the ONNX export is cached in `onnx_cache`
+    when one is given."""
+    name = resolve_backend(name, device)
     if name == "torch":
         return TorchBackend(network, device, torch_options)
-    if name == "onnx":
-        return OnnxBackend.from_network(network, input_size, device)
-    raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got '{name}'")
-
+    if onnx_cache is not None:
+        return cached_onnx_backend(network, input_size, device, onnx_cache)
+    return OnnxBackend.from_network(network, input_size, device)

@@ -21,7 +21,7 @@ T = TypeVar("T")
 
 
 # Inference backends of the Detector (labcl_ros.backends); here so that parameter checks need no torch.
-BACKENDS = ("torch", "onnx")
+BACKENDS = ("auto", "torch", "onnx")
 
 
 class ConfigError(ValueError):

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import torch
 
-from labcl_ros.backends import Backend, make_backend
+from labcl_ros.backends import Backend, make_backend, onnx_cache_file, resolve_backend
 from labcl_ros.config import DetectorConfig
 from labcl_ros.decoding import decode_junctions
 from labcl_ros.geometry import (
@@ -121,11 +121,11 @@ def vehicle_slots(detection: Detection, config: DetectorConfig) -> SlotGeometry:
 class Detector:
     """Loads a checkpoint once and detects on BGR uint8 images of any size.
 
-    `backend` runs the forward pass: 'torch' (default) or 'onnx' (ONNX Runtime, optional
-    dependency), see labcl_ros.backends."""
+    `backend` runs the forward pass: 'auto' (default: ONNX Runtime on the CPU when installed,
+    torch otherwise), 'torch' or 'onnx', see labcl_ros.backends."""
 
     def __init__(self, model_path: str | Path | None = None, config: DetectorConfig | None = None,
-                 device: str = "auto", require_device: bool = False, backend: str = "torch") -> None:
+                 device: str = "auto", require_device: bool = False, backend: str = "auto") -> None:
         self.model_path = Path(model_path) if model_path else default_model_path()
         checkpoint = load_checkpoint(self.model_path)
         self.metadata = checkpoint.metadata
@@ -134,7 +134,9 @@ class Detector:
         # The backend keeps what it runs (a fused copy, or an ONNX session); the network itself is
         # not kept, so the weights are held once.
         network = InferenceNet(checkpoint.model).eval().to(self.device)
-        self.backend: Backend = make_backend(backend, network, self.input_size, self.device)
+        backend = resolve_backend(backend, self.device)
+        cache = onnx_cache_file(self.model_path, self.input_size) if backend == "onnx" else None
+        self.backend: Backend = make_backend(backend, network, self.input_size, self.device, onnx_cache=cache)
         self._config = config or DetectorConfig()
         self._config.validate()
 

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
@@ -21,6 +23,9 @@ os.environ["ROS_DOMAIN_ID"] = os.environ.get("LABCL_TEST_ROS_DOMAIN_ID", str(1 +
 # Keep discovery on the loopback interface (Jazzy's replacement for ROS_LOCALHOST_ONLY).
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+# The ONNX exports the tests' detectors and nodes cache go to a folder of this session, never to
+# the user's ~/.cache (removed at the end, see _session_cache_dir).
+os.environ["LABCL_CACHE_DIR"] = tempfile.mkdtemp(prefix="labcl_test_cache_")
 
 import pytest  # noqa: E402
 import torch  # noqa: E402
@@ -55,6 +60,13 @@ def tiny_model_config_value() -> ModelConfig:
 @pytest.fixture
 def tiny_model_config() -> ModelConfig:
     return tiny_model_config_value()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _session_cache_dir() -> Iterator[Path]:
+    folder = Path(os.environ["LABCL_CACHE_DIR"])
+    yield folder
+    shutil.rmtree(folder, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

@@ -1,7 +1,9 @@
-"""Inference backends: ONNX Runtime against torch, fused batch norm, options and missing extras."""
+"""Inference backends: ONNX Runtime against torch, 'auto', the export cache, fused batch norm,
+options and missing extras."""
 
 from __future__ import annotations
 
+import logging
 import sys
 
 import numpy as np
@@ -11,6 +13,7 @@ import torch
 from torch import nn
 
 from labcl_ros.backends import (
+    CACHE_DIR_ENV,
     ONNX_INPUT,
     ONNX_TOLERANCE,
     BackendUnavailableError,
@@ -20,8 +23,11 @@ from labcl_ros.backends import (
     export_onnx,
     fuse_batchnorm,
     make_backend,
+    onnx_cache_file,
+    resolve_backend,
 )
 from labcl_ros.detector import Detector
+from labcl_ros.model.checkpoint import save_checkpoint
 from labcl_ros.model.network import InferenceNet, LaBCLNet
 
 
@@ -44,7 +50,7 @@ def _trained_like(config) -> InferenceNet:
 
 
 def test_onnx_backend_matches_torch_within_tolerance(tiny_checkpoint):
-    torch_detector = Detector(tiny_checkpoint, device="cpu")
+    torch_detector = Detector(tiny_checkpoint, device="cpu", backend="torch")
     onnx_detector = Detector(tiny_checkpoint, device="cpu", backend="onnx")
     assert torch_detector.backend.name == "torch" and onnx_detector.backend.name == "onnx"
     batch = torch_detector.preprocess(_images(3))
@@ -140,5 +146,68 @@ def test_missing_onnxruntime_gives_a_clear_error(tiny_checkpoint, monkeypatch):
     monkeypatch.setitem(sys.modules, "onnxruntime", None)  # makes `import onnxruntime` fail
     with pytest.raises(BackendUnavailableError, match="pip install"):
         Detector(tiny_checkpoint, device="cpu", backend="onnx")
-    # The torch backend does not need it.
+    # The torch backend does not need it, and 'auto' falls back to it.
+    assert Detector(tiny_checkpoint, device="cpu", backend="torch").backend.name == "torch"
     assert Detector(tiny_checkpoint, device="cpu").backend.name == "torch"
+
+
+def test_auto_is_onnx_runtime_on_the_cpu_and_torch_on_cuda(tiny_checkpoint):
+    assert resolve_backend("auto", torch.device("cpu")) == "onnx"
+    assert resolve_backend("auto", torch.device("cuda")) == "torch"
+    assert resolve_backend("torch", torch.device("cpu")) == "torch"
+    assert resolve_backend("onnx", torch.device("cuda")) == "onnx"
+    with pytest.raises(ValueError, match="backend must be one of"):
+        resolve_backend("tensorrt", torch.device("cpu"))
+    assert Detector(tiny_checkpoint, device="cpu").backend.name == "onnx"
+
+
+def _cached_detector(checkpoint) -> Detector:
+    return Detector(checkpoint, device="cpu", backend="onnx")
+
+
+def test_the_onnx_export_is_cached_by_content(tiny_checkpoint, tmp_path, monkeypatch, tiny_model_config):
+    monkeypatch.setenv(CACHE_DIR_ENV, str(tmp_path / "cache"))
+    cache = onnx_cache_file(tiny_checkpoint, 128)
+    assert cache.parent == tmp_path / "cache" and not cache.exists()
+    first = _cached_detector(tiny_checkpoint)
+    assert cache.is_file()
+    written = cache.stat().st_mtime_ns
+    second = _cached_detector(tiny_checkpoint)
+    assert cache.stat().st_mtime_ns == written  # read, not written again
+    batch = first.preprocess(_images(2))
+    assert np.array_equal(first.forward(batch), second.forward(batch))
+    # Another model under the same file name gets a cache file of its own.
+    other = tmp_path / "models" / tiny_checkpoint.name
+    other.parent.mkdir()
+    torch.manual_seed(5)
+    save_checkpoint(other, LaBCLNet(tiny_model_config).eval())
+    assert onnx_cache_file(other, 128) != cache
+
+
+def test_a_damaged_or_stale_cache_is_exported_again(tiny_checkpoint, tmp_path, monkeypatch, caplog,
+                                                     tiny_model_config):
+    monkeypatch.setenv(CACHE_DIR_ENV, str(tmp_path))
+    cache = onnx_cache_file(tiny_checkpoint, 128)
+    reference = Detector(tiny_checkpoint, device="cpu", backend="torch")
+    batch = reference.preprocess(_images(2))
+    expected = reference.forward(batch)
+    torch.manual_seed(9)
+    stale = export_onnx(InferenceNet(LaBCLNet(tiny_model_config)).eval(), 128)
+    for content, complaint in ((b"not an onnx model", "cannot be loaded"), (stale, "does not match")):
+        cache.write_bytes(content)
+        with caplog.at_level(logging.WARNING, logger="labcl_ros.backends"):
+            detector = _cached_detector(tiny_checkpoint)
+        assert complaint in caplog.text
+        caplog.clear()
+        assert np.abs(detector.forward(batch) - expected).max() <= ONNX_TOLERANCE
+        assert cache.read_bytes() != content  # replaced by a good export
+
+
+def test_an_unwritable_cache_costs_only_the_export(tiny_checkpoint, tmp_path, monkeypatch, caplog):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    monkeypatch.setenv(CACHE_DIR_ENV, str(blocker / "cache"))  # cannot be made: its parent is a file
+    with caplog.at_level(logging.WARNING, logger="labcl_ros.backends"):
+        detector = _cached_detector(tiny_checkpoint)
+    assert "cannot cache the ONNX export" in caplog.text
+    assert detector.detect(_images(1)[0]).image_size == (160, 160)

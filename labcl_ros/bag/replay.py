@@ -67,7 +67,7 @@ class ReplayOptions:
     frame_id: str = "base_link"  # of the outputs, as the node's `frame_id` parameter
     model: Path | None = None  # None: the shipped model
     device: str = "cpu"
-    backend: str = "torch"
+    backend: str = "auto"  # as the node's `backend` parameter
     debug_image: bool = False
     frames_dir: Path | None = None  # annotated PNGs, <frame name>.png
     video: Path | None = None  # MP4 of the annotated frames

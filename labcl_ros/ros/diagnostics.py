@@ -97,7 +97,7 @@ def _median_p95(values: deque) -> tuple[float, float]:
 
 def diagnostic_array(snapshot: StatisticsSnapshot, header: Header, name: str, info: dict[str, str]) -> DiagnosticArray:
     """One status: WARN when frames were rejected since the last report, else OK. `info` adds
-    fixed key/values (model, device, topic, reliability)."""
+    fixed key/values (model, device, backend, topic, reliability)."""
     if snapshot.rejected_since_last:
         level, message = DiagnosticStatus.WARN, f"{snapshot.rejected_since_last} frames rejected since the last report"
     elif snapshot.received == 0:

@@ -115,7 +115,8 @@ class LabclNode(Node):
         self._worker = threading.Thread(target=self._work, name="labcl_inference", daemon=True)
         self._worker.start()
         self.get_logger().info(
-            f"model {self.detector.model_path} on {self.detector.device}; subscribed to {self._topic} "
+            f"model {self.detector.model_path} on {self.detector.device} ({self.detector.backend.name}); "
+            f"subscribed to {self._topic} "
             f"({self._message_type.__name__}, {self._reliability.name.lower()})"
         )
 
@@ -241,7 +242,8 @@ class LabclNode(Node):
     def _publish_diagnostics(self) -> None:
         header = Header(stamp=self.get_clock().now().to_msg())
         info = {"model": str(self.detector.model_path), "device": str(self.detector.device),
-                "topic": self._topic, "reliability": self._reliability.name.lower()}
+                "backend": self.detector.backend.name, "topic": self._topic,
+                "reliability": self._reliability.name.lower()}
         name = f"{self.get_fully_qualified_name()}: parking slot detection"
         self._diagnostics.publish(diagnostic_array(self.statistics.snapshot(), header, name, info))
 

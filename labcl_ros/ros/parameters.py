@@ -107,8 +107,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "CUDA is missing). Read only", read_only=True, choices=(*DEVICE_CHOICES, "cuda:N")),
     ParameterSpec("require_device", False, "Refuse to start when the device asked for is not available, instead "
                   "of falling back to the CPU. Read only", read_only=True),
-    ParameterSpec("backend", "torch", "Inference backend: torch, or onnx (ONNX Runtime, exported from the "
-                  "checkpoint at start). Read only", read_only=True, choices=BACKENDS),
+    ParameterSpec("backend", "auto", "Inference backend: auto (ONNX Runtime on the CPU when installed, else "
+                  "torch), torch, or onnx (ONNX Runtime, exported from the checkpoint at the first start and "
+                  "cached). Read only", read_only=True, choices=BACKENDS),
     ParameterSpec("compressed", False, "Subscribe to image/compressed (sensor_msgs/CompressedImage, JPEG or "
                   "PNG) instead of image (sensor_msgs/Image). Read only", read_only=True),
     ParameterSpec("qos_reliability", "auto", "Reliability of the image subscription; auto follows the image "
@@ -128,7 +129,7 @@ class NodeSettings:
     model_path: str = ""
     device: str = "auto"
     require_device: bool = False
-    backend: str = "torch"
+    backend: str = "auto"
     compressed: bool = False
     qos_reliability: str = "auto"
     frame_id: str = "base_link"

@@ -344,11 +344,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     image = bench_image(args.image)
     with tempfile.TemporaryDirectory(prefix="labcl_bench_") as folder:
         choice = choose_model(args, Path(folder))
+        # Torch's own options ask for torch when the backend is left to 'auto'.
+        requested = "torch" if args.backend == "auto" and torch_options(args) != TorchOptions() else args.backend
         detector = Detector(choice.checkpoint, device=args.device, require_device=args.device != "auto",
-                            backend=args.backend)
+                            backend=requested)
+        backend = detector.backend.name
         # The Detector keeps only its backend's copy; options and counts start from the plain network.
         network = InferenceNet(load_checkpoint(choice.checkpoint).model).eval().to(detector.device)
-        if args.backend == "torch" and torch_options(args) != TorchOptions():
+        if backend == "torch" and torch_options(args) != TorchOptions():
             detector.backend = TorchBackend(network, detector.device, torch_options(args))
         config = detector.model_config
         example = detector.preprocess([image]).to(detector.device)
@@ -360,12 +363,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         messages = message_building(detector, image, args.runs, args.warmup)
         matmul = matmul_rate(device=detector.device)
         low_precision = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(args.precision)
-        if args.backend == "torch" and low_precision is not None:
+        if backend == "torch" and low_precision is not None:
             matmul = matmul_rate(device=detector.device, dtype=low_precision)
         rules = compare_rules(RULE_JUNCTION_COUNTS, config.grid_size, args.runs, args.warmup)
         slot_rules = compare_slot_rules(SLOT_RULE_COUNTS, args.runs, args.warmup)
         ablation_rows = ablation(detector, network, image, args.runs, args.warmup) if args.ablation else None
-        node = (node_latency(choice, image, args.encoding, args.backend, args.runs, args.warmup, args.node_rate,
+        node = (node_latency(choice, image, args.encoding, backend, args.runs, args.warmup, args.node_rate,
                              threads, args.fastdds_profile) if args.node else None)
     junctions = len(detector.detect(image).junctions)
     if node is not None:
@@ -373,10 +376,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         # same cores, the node's in another process, so on a busy machine this is rough.
         in_process = stages["image_conversion"].median_ms + stages["detect"].median_ms
         node["added_over_detector_median_ms"] = (node["closed_loop_ms"]["median_ms"] - in_process
-                                                 if node["backend"] == args.backend else None)
+                                                 if node["backend"] == backend else None)
         node["targets"] = {"fps": ISSUE_TARGETS["node_fps"], "added_median_ms": ISSUE_TARGETS["node_added_median_ms"]}
     best_batch = max(fps, key=fps.get)
-    matmul_precision = args.precision if args.backend == "torch" else "fp32"
+    matmul_precision = args.precision if backend == "torch" else "fp32"
     report = {
         "preliminary": "timings on a shared machine; rerun on a quiet one for final figures",
         "model": {"weights": choice.weights, "backbone": config.backbone, "input_size": config.input_size,
@@ -558,7 +561,8 @@ def build_parser() -> argparse.ArgumentParser:
     which.add_argument("--config", help="training config whose 'model' section gives the architecture (random weights)")
     which.add_argument("--backbone", help="backbone name for a random-weight model (resnet18/34/50, light)")
     which.add_argument("--input-size", type=_positive, help="input size in pixels for --backbone")
-    parser.add_argument("--backend", choices=BACKENDS, default="torch", help="inference backend (default torch)")
+    parser.add_argument("--backend", choices=BACKENDS, default="auto",
+                        help="inference backend (default auto: as the node's, ONNX Runtime on the CPU when installed)")
     parser.add_argument("--precision", choices=PRECISIONS, default="fp32",
                         help="torch autocast precision (bf16 needs AVX512-BF16/AMX on the CPU; fp16 CUDA only)")
     parser.add_argument("--no-fuse-bn", action="store_true", help="keep batch norms separate (torch backend)")
@@ -600,7 +604,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--config excludes --backbone and --input-size")
     if args.warmup < 0:
         parser.error("--warmup must be 0 or more")
-    if args.backend != "torch" and (args.precision != "fp32" or args.no_fuse_bn or args.no_channels_last):
+    if args.backend == "onnx" and (args.precision != "fp32" or args.no_fuse_bn or args.no_channels_last):
         parser.error("--precision, --no-fuse-bn and --no-channels-last apply to the torch backend only")
     try:
         report = run_train(args) if args.train else run(args)

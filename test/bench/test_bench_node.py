@@ -18,7 +18,7 @@ def test_node_round_trip_is_measured(tiny_checkpoint, tmp_path, capsys):
     node = json.loads(out.read_text())["node"]
     assert node["closed_loop_ms"]["runs"] == 3 and node["closed_loop_ms"]["median_ms"] > 0
     assert node["open_loop"]["sent"] == 3 and 1 <= node["open_loop"]["answered"] <= 3
-    assert node["backend"] == "torch" and isinstance(node["added_over_detector_median_ms"], float)
+    assert node["backend"] == "onnx" and isinstance(node["added_over_detector_median_ms"], float)
     assert node["fastdds_profile"].endswith("config/fastdds_large_shm.xml")  # as the launch file runs the node
     assert "closed loop" in capsys.readouterr().out
 

@@ -30,9 +30,17 @@ def test_bench_writes_every_figure_to_json(tiny_checkpoint, tmp_path, capsys):
     assert [row["junctions"] for row in report["slot_rules"]] == list(range(1, 31))
     assert {"infer_slots_ms", "scalar_ms", "vectorised_ms", "reference_ms", "speedup", "path"} <= set(
         report["slot_rules"][0])
-    assert report["backend"]["name"] == "torch" and report["backend"]["channels_last"] is True
+    assert report["backend"]["name"] == "onnx"  # 'auto' on the CPU, as the node runs by default
     assert report["command"].startswith("labcl_bench --model")
     assert "forward vs matmul" in capsys.readouterr().out
+
+
+def test_torch_options_choose_the_torch_backend(tiny_checkpoint, tmp_path):
+    out = tmp_path / "bench.json"
+    assert bench.main(["--model", str(tiny_checkpoint), "--no-channels-last", "--runs", "2", "--warmup", "0",
+                       "--threads", "1", "--batch-sizes", "1", "--json", str(out)]) == 0
+    backend = json.loads(out.read_text())["backend"]
+    assert backend["name"] == "torch" and backend["channels_last"] is False and backend["fuse_batchnorm"] is True
 
 
 def test_bench_ablation_on_the_onnx_backend(tiny_checkpoint, tmp_path):

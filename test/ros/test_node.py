@@ -473,6 +473,7 @@ def test_diagnostics_report_rates_latency_model_and_device(harness_factory, tiny
     values = diagnostic_values(status)
     assert status.name == "/labcl_node: parking slot detection" and status.hardware_id == "cpu"
     assert values["model"] == str(tiny_checkpoint) and values["device"] == "cpu"
+    assert values["backend"] == harness.node.detector.backend.name == "onnx"
     assert values["frames_received"] == values["frames_processed"] == "3" and values["frames_dropped"] == "0"
     assert values["topic"] == "/image" and values["reliability"] == "reliable"
     for key in ("input_rate_hz", "processed_rate_hz", "latency_median_ms", "latency_p95_ms",
@@ -629,12 +630,12 @@ def test_input_topic_follows_remapping(context, tiny_checkpoint, compressed, rem
         node.destroy_node()
 
 
-def test_backend_parameter_selects_onnx_runtime(context, tiny_checkpoint) -> None:
-    pytest.importorskip("onnxruntime")
-    node = LabclNode(context=context, parameter_overrides=[Parameter("model_path", value=str(tiny_checkpoint)),
-                                                           Parameter("backend", value="onnx")])
-    try:
-        assert node.detector.backend.name == "onnx"
-        assert node.get_parameter("backend").value == "onnx"
-    finally:
-        node.destroy_node()
+def test_backend_parameter_defaults_to_auto_which_is_onnx_runtime_on_the_cpu(context, tiny_checkpoint) -> None:
+    model = Parameter("model_path", value=str(tiny_checkpoint))
+    for overrides, expected in (([], "onnx"), ([Parameter("backend", value="torch")], "torch")):
+        node = LabclNode(context=context, parameter_overrides=[model, *overrides])
+        try:
+            assert node.detector.backend.name == expected
+            assert node.get_parameter("backend").value == (overrides[0].value if overrides else "auto")
+        finally:
+            node.destroy_node()

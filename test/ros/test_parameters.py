@@ -81,7 +81,7 @@ def test_read_only_parameters_say_so() -> None:
         ({"decode.score_threshold": "high"}, "'decode.score_threshold' must be float"),
         ({"publish_debug_image": 1}, "'publish_debug_image' must be bool"),
         ({"qos_reliability": "sometimes"}, "'qos_reliability' must be one of"),
-        ({"backend": "tensorrt"}, "'backend' must be one of torch, onnx"),
+        ({"backend": "tensorrt"}, "'backend' must be one of auto, torch, onnx"),
         ({"decode.threshold": 0.3}, "unknown parameter 'decode.threshold'"),
     ],
 )
