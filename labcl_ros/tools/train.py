@@ -1,6 +1,7 @@
 """`labcl_train`: LaB-CL training, its ablation, and the embedding plot.
 
-  labcl_train --config config/train_cpu.yaml --out DIR [--data DIR] [--resume DIR/last.pt] [overrides]
+  labcl_train --config config/train_cpu.yaml --out DIR [--data DIR] [overrides]
+  labcl_train --resume DIR/last.pt --out DIR [--data DIR]                   continue a run exactly
   labcl_train --config FILE --data DIR --out DIR --init MODEL.pt            fine-tune a model on your data
   labcl_train --ablation --config FILE --data DIR --out DIR [overrides]     the five rows of Table 2
   labcl_train --plot-embeddings CHECKPOINT --data DIR --out fig.png         the paper's Figure 7
@@ -10,7 +11,9 @@
 seeded tenth of the training images is held out for validation. Without --data the config's
 'data' list mixes sources by weight (PS2.0-format folders and PSDet strips). The output folder receives last.pt,
 best.pt (by slot F1, or junction F1 when the data has no slots), log.csv and curves.png.
-Ctrl-C finishes the current step, writes last.pt and exits; --resume continues exactly.
+Ctrl-C finishes the current step, writes last.pt and exits; --resume continues exactly with the
+config the run recorded (its overrides included); --config or overrides beside it change the run,
+and the trainer names what changed.
 Multi-GPU or multi-machine: torchrun --nproc-per-node N -m labcl_ros.tools.train --config ...
 """
 
@@ -26,7 +29,7 @@ import torch
 from labcl_ros.config import ConfigError
 from labcl_ros.data.labels import LabelError
 from labcl_ros.model.checkpoint import CheckpointError
-from labcl_ros.training.config import TrainConfig, load_train_config
+from labcl_ros.training.config import TrainConfig, load_train_config, recorded_train_config
 
 PROG = "labcl_train"
 
@@ -41,7 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, required=True,
                         help="output folder (training, ablation) or PNG file (--plot-embeddings)")
     mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--resume", type=Path, metavar="CHECKPOINT", help="continue a run from its last.pt")
+    mode.add_argument("--resume", type=Path, metavar="CHECKPOINT",
+                      help="continue a run from its last.pt, with the config it recorded unless --config is given")
     mode.add_argument("--init", type=Path, metavar="CHECKPOINT",
                       help="start a new run from a model's weights (the shipped model included: fine-tuning)")
     mode.add_argument("--ablation", action="store_true",
@@ -120,13 +124,19 @@ def main(argv: list[str] | None = None) -> int:
                               args.command)
             print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB) from {args.ship}, threshold {args.threshold}")
             return 0
-        if args.config is None:
-            parser.error("--config is required for training and --ablation")
+        if args.config is None and args.resume is None:
+            parser.error("--config is required for training and --ablation (--resume alone uses the run's own)")
         if args.data is not None and not args.data.is_dir():
             raise FileNotFoundError(f"{args.data}: dataset folder not found")
-        config = apply_overrides(load_train_config(args.config), args)
+        if args.config is None:
+            from labcl_ros.model.checkpoint import load_checkpoint
+
+            base = recorded_train_config(load_checkpoint(args.resume).metadata, str(args.resume))
+        else:
+            base = load_train_config(args.config)
+        config = apply_overrides(base, args)
         if args.data is None and not config.data:
-            parser.error(f"--data is required: {args.config} lists no 'data' sources")
+            parser.error(f"--data is required: {args.config or args.resume} lists no 'data' sources")
         from labcl_ros.training.allocator import keep_freed_memory
 
         keep_freed_memory()  # about 20 % of a CPU step otherwise goes to faulting in fresh pages

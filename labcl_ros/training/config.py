@@ -200,3 +200,11 @@ def train_config_from_dict(data: dict, source: str = "<dict>") -> TrainConfig:
 
 def load_train_config(path: str | Path) -> TrainConfig:
     return train_config_from_dict(load_yaml(path), str(path))
+
+
+def recorded_train_config(metadata: dict, source: str) -> TrainConfig:
+    """The config a run trained with, as its checkpoint's metadata records it (overrides included)."""
+    data = metadata.get("train_config")
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: the checkpoint records no training config; give --config")
+    return train_config_from_dict(data, f"{source} (its recorded training config)")

@@ -22,7 +22,12 @@ def test_train_resume_and_plot_embeddings(make_config, synthetic_data, tmp_path,
     common = ["--config", config, "--data", str(synthetic_data), "--out", str(out), "--no-progress"]
     assert main([*common, "--epochs", "1", "--max-images", "3", "--seed", "4"]) == 0
     assert load_checkpoint(out / "last.pt").training_state["epoch"] == 1
-    assert main([*common, "--max-images", "3", "--seed", "4", "--resume", str(out / "last.pt")]) == 0
+    capsys.readouterr()
+    # Without --config: the run's recorded config, its overrides included (3 images, seed 4); only the
+    # one override given now (a second epoch) is a change.
+    assert main(["--resume", str(out / "last.pt"), "--epochs", "2", "--data", str(synthetic_data), "--out", str(out),
+                 "--no-progress"]) == 0
+    assert "the resumed run changes epochs;" in capsys.readouterr().err
     checkpoint = load_checkpoint(out / "last.pt")
     assert checkpoint.training_state["epoch"] == 2 and checkpoint.metadata["train_images"] == 3
     assert checkpoint.metadata["train_config"]["seed"] == 4
@@ -99,6 +104,7 @@ def test_bad_input_gives_one_error_line(make_config, synthetic_data, tmp_path, c
     not_a_checkpoint.write_bytes(b"junk")
     assert main(["--config", config, "--data", str(synthetic_data), "--out", str(tmp_path / "o"),
                  "--resume", str(not_a_checkpoint)]) == 2
+    assert main(["--data", str(synthetic_data), "--out", str(tmp_path / "o"), "--resume", str(not_a_checkpoint)]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
     assert "dataset folder not found" in err and "batch_size" in err and "temprature" in err and "junk.pt" in err
