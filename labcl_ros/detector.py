@@ -122,10 +122,12 @@ class Detector:
     """Loads a checkpoint once and detects on BGR uint8 images of any size.
 
     `backend` runs the forward pass: 'auto' (default: ONNX Runtime on the CPU when installed,
-    torch otherwise), 'torch' or 'onnx', see labcl_ros.backends."""
+    torch otherwise), 'torch' or 'onnx', see labcl_ros.backends. `cache_export` False makes the ONNX
+    export afresh and keeps it in memory only (for a throwaway checkpoint)."""
 
     def __init__(self, model_path: str | Path | None = None, config: DetectorConfig | None = None,
-                 device: str = "auto", require_device: bool = False, backend: str = "auto") -> None:
+                 device: str = "auto", require_device: bool = False, backend: str = "auto",
+                 cache_export: bool = True) -> None:
         self.model_path = Path(model_path) if model_path else default_model_path()
         checkpoint = load_checkpoint(self.model_path)
         self.metadata = checkpoint.metadata
@@ -135,7 +137,7 @@ class Detector:
         # not kept, so the weights are held once.
         network = InferenceNet(checkpoint.model).eval().to(self.device)
         backend = resolve_backend(backend, self.device)
-        cache = onnx_cache_file(self.model_path, self.input_size) if backend == "onnx" else None
+        cache = onnx_cache_file(self.model_path, self.input_size) if backend == "onnx" and cache_export else None
         self.backend: Backend = make_backend(backend, network, self.input_size, self.device, onnx_cache=cache)
         self._config = config or DetectorConfig()
         self._config.validate()

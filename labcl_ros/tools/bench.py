@@ -36,7 +36,15 @@ import cv2
 import numpy as np
 import torch
 
-from labcl_ros.backends import BACKENDS, PRECISIONS, BackendUnavailableError, OnnxBackend, TorchBackend, TorchOptions
+from labcl_ros.backends import (
+    BACKENDS,
+    CACHE_DIR_ENV,
+    PRECISIONS,
+    BackendUnavailableError,
+    OnnxBackend,
+    TorchBackend,
+    TorchOptions,
+)
 from labcl_ros.bench.flops import count_cost
 from labcl_ros.bench.hardware import matmul_rate, peak_resident_mb
 from labcl_ros.bench.stages import (
@@ -205,7 +213,8 @@ def node_backend_parameter() -> bool:
 
 
 def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, backend: str, runs: int, warmup: int,
-                 rate_hz: float, threads: int, profile: Path | None = None) -> dict[str, Any]:
+                 rate_hz: float, threads: int, profile: Path | None = None,
+                 export_cache: Path | None = None) -> dict[str, Any]:
     """End to end through the real `labcl_node` in its own process: a frame published
     (reliable, over DDS on this host) to its junctions and slots received back.
 
@@ -213,7 +222,8 @@ def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, backend:
     then open loop at `rate_hz` (camera-like: how many frames are answered, and how late).
     Topics live under /labcl_bench, so a live node in the same ROS domain is never fed. Both
     processes get the Fast DDS `profile` (the launch file's large shared-memory one by default),
-    this one only when it starts its first participant here: Fast DDS reads it once per process."""
+    this one only when it starts its first participant here: Fast DDS reads it once per process.
+    `export_cache` replaces the node's ONNX export cache folder."""
     if not node_available():
         raise BenchError("--node is not available: the perception node (labcl_ros.tools.node) is not in this "
                          "installation")
@@ -228,6 +238,8 @@ def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, backend:
     topics = {name: f"{NODE_NAMESPACE}/{name}" for name in ("image", "junctions", "slots", "diagnostics")}
     transport = profile_environment(profile)
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), **transport)
+    if export_cache is not None:
+        env[CACHE_DIR_ENV] = str(export_cache)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     command = [sys.executable, "-m", "labcl_ros.tools.node", "--ros-args", "-p", f"model_path:={choice.checkpoint}",
                "-p", "device:=cpu", "-r", f"image:={topics['image']}", "-r", f"junctions:={topics['junctions']}",
@@ -346,8 +358,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         choice = choose_model(args, Path(folder))
         # Torch's own options ask for torch when the backend is left to 'auto'.
         requested = "torch" if args.backend == "auto" and torch_options(args) != TorchOptions() else args.backend
+        # A random-weight model lives in the temporary folder: its export is not worth caching, and
+        # the node's goes to that folder too.
+        throwaway = choice.checkpoint.is_relative_to(folder)
         detector = Detector(choice.checkpoint, device=args.device, require_device=args.device != "auto",
-                            backend=requested)
+                            backend=requested, cache_export=not throwaway)
         backend = detector.backend.name
         # The Detector keeps only its backend's copy; options and counts start from the plain network.
         network = InferenceNet(load_checkpoint(choice.checkpoint).model).eval().to(detector.device)
@@ -369,7 +384,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         slot_rules = compare_slot_rules(SLOT_RULE_COUNTS, args.runs, args.warmup)
         ablation_rows = ablation(detector, network, image, args.runs, args.warmup) if args.ablation else None
         node = (node_latency(choice, image, args.encoding, backend, args.runs, args.warmup, args.node_rate,
-                             threads, args.fastdds_profile) if args.node else None)
+                             threads, args.fastdds_profile, Path(folder) if throwaway else None)
+                if args.node else None)
     junctions = len(detector.detect(image).junctions)
     if node is not None:
         # What the node adds over converting and detecting in this process; both sides ran on the

@@ -7,6 +7,7 @@ import json
 
 import pytest
 
+from labcl_ros.backends import CACHE_DIR_ENV
 from labcl_ros.detector import default_model_path
 from labcl_ros.tools import bench
 
@@ -53,6 +54,13 @@ def test_bench_ablation_on_the_onnx_backend(tiny_checkpoint, tmp_path):
     assert "onnxruntime" in variants and "+ BN fused + channels_last (default)" in variants
     assert variants["eager fp32, inference_mode"]["max_abs_diff"] == 0.0
     assert variants["onnxruntime"]["max_abs_diff"] < 1e-4
+
+
+def test_a_random_weight_model_leaves_no_cached_export(tmp_path, monkeypatch):
+    monkeypatch.setenv(CACHE_DIR_ENV, str(tmp_path / "cache"))
+    assert bench.main(["--backbone", "light", "--input-size", "128", "--runs", "2", "--warmup", "0", "--threads", "1",
+                       "--batch-sizes", "1"]) == 0
+    assert not (tmp_path / "cache").exists()
 
 
 def test_default_is_the_shipped_model(tmp_path):
