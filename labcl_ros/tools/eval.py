@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from labcl_ros.config import ConfigError, DetectorConfig, from_dict, load_yaml
+from labcl_ros.config import BACKENDS, ConfigError, DetectorConfig, from_dict, load_yaml
 from labcl_ros.data.dataset import (
     ImageError,
     SampleIndex,
@@ -142,6 +142,8 @@ def build_parser() -> argparse.ArgumentParser:
     detect.add_argument("--checkpoint", type=Path, default=None, metavar="PATH",
                         help="model checkpoint (default: the shipped model)")
     detect.add_argument("--device", default="auto", help="cpu, cuda, cuda:N or auto (default: auto)")
+    detect.add_argument("--backend", choices=BACKENDS, default="auto",
+                        help="inference backend, as the node's parameter (default: auto, ONNX Runtime on the CPU)")
     detect.add_argument("--batch-size", type=int, default=8, metavar="N", help="images per forward pass (default: 8)")
     detect.add_argument("--max-images", type=int, default=None, metavar="N",
                         help="take only the first N labelled images (sorted by name)")
@@ -270,7 +272,7 @@ def _make_detector(args: argparse.Namespace, detector_config: DetectorConfig,
     sweep_config = dataclasses.replace(
         detector_config, decode=dataclasses.replace(detector_config.decode, score_threshold=config.sweep_floor))
     try:
-        detector = Detector(checkpoint, sweep_config, device=args.device)
+        detector = Detector(checkpoint, sweep_config, device=args.device, backend=args.backend)
     except CheckpointError as exc:
         hint = "" if args.checkpoint else " (this is the shipped model; pass --checkpoint PATH)"
         raise EvalError(f"{exc}{hint}") from exc
@@ -303,7 +305,8 @@ def _detect_and_score(args: argparse.Namespace, detector_config: DetectorConfig,
                                               sample.category))
             progress.update(len(batch))
     sources = {"mode": "detect", "checkpoint": str(checkpoint), "data": str(args.data), "split": args.split,
-               "params": str(args.params) if args.params else None, "device": str(detector.device)}
+               "params": str(args.params) if args.params else None, "device": str(detector.device),
+               "backend": detector.backend.name}
     return results, skipped, sources
 
 
@@ -373,7 +376,8 @@ def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorC
         args.out.mkdir(parents=True, exist_ok=True)
         summary = {"mode": "psdet", "checkpoint": str(checkpoint), "psdet": str(args.psdet), "drives": drives,
                    "max_per_drive": args.max_per_drive, "params": str(args.params) if args.params else None,
-                   "device": str(detector.device), "threshold": config.score_threshold,
+                   "device": str(detector.device), "backend": detector.backend.name,
+                   "threshold": config.score_threshold,
                    "threshold_source": threshold_source, "sweep_floor": config.sweep_floor,
                    **position_summary_dict(overall, by_drive, position_config),
                    "directions_against_pseudo_labels": [row.as_dict() for row in direction_rows],

@@ -207,6 +207,16 @@ def test_detect_and_score_end_to_end_with_a_tiny_checkpoint(tmp_path: Path, tiny
     few = json.loads((tmp_path / "few" / "summary.json").read_text())
     assert few["images"] == 2 and len(few["skipped"]) == 2  # sorted: corrupt, i1, i2
 
+    # The node's default backend scored it; torch gives the same counts (the outputs agree to 1e-4).
+    assert summary["backend"] == "onnx"
+    assert main(["--data", str(data), "--checkpoint", str(tiny_checkpoint), "--out", str(tmp_path / "torch"),
+                 "--device", "cpu", "--batch-size", "2", "--backend", "torch"]) == 0
+    on_torch = json.loads((tmp_path / "torch" / "summary.json").read_text())
+    assert on_torch["backend"] == "torch"
+    for kind in ("junctions", "slots"):
+        for key in ("true_positives", "false_positives", "false_negatives", "predictions"):
+            assert on_torch[kind][key] == summary[kind][key], (kind, key)
+
 
 def test_real_samples_scored_against_themselves_are_perfect(real_samples: Path, tmp_path: Path,
                                                            capsys: pytest.CaptureFixture) -> None:
