@@ -3,7 +3,6 @@ options and missing extras."""
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import sys
 
@@ -80,18 +79,6 @@ def test_exported_file_is_checked_has_metadata_and_a_dynamic_batch(tmp_path, tin
         with torch.inference_mode():
             expected = network(images).numpy()
         assert np.abs(backend(images) - expected).max() <= ONNX_TOLERANCE
-
-
-def test_the_fine_feature_path_exports_to_onnx(tiny_model_config):
-    torch.manual_seed(3)
-    network = InferenceNet(LaBCLNet(dataclasses.replace(tiny_model_config, fine_features=True))).eval()
-    with torch.no_grad():
-        network.net.fine.weight.normal_(0.0, 0.1)  # not zero, so the path is really compared
-    backend = OnnxBackend(export_onnx(network, 128), torch.device("cpu"))
-    batch = torch.randint(0, 256, (2, 3, 128, 128), dtype=torch.uint8)
-    with torch.no_grad():
-        expected = network(batch).numpy()
-    assert np.abs(backend(batch) - expected).max() <= ONNX_TOLERANCE
 
 
 def test_fixed_batch_export_rejects_another_batch_size(tiny_model_config):

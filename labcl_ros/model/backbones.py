@@ -81,7 +81,6 @@ class ResNet(nn.Module):
         self.layer4 = self._make_layer(block, widths[3], layers[3], stride=last_stride)
         self.out_channels = widths[3] * block.expansion
         self.stride = 16 * last_stride
-        self.fine_channels = widths[1] * block.expansion  # layer2's, at stride 8
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
@@ -103,13 +102,8 @@ class ResNet(nn.Module):
         return nn.Sequential(*layers)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.forward_fine(x)[1]
-
-    def forward_fine(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """layer2's stride-8 map and the final map."""
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
-        fine = self.layer2(self.layer1(x))
-        return fine, self.layer4(self.layer3(fine))
+        return self.layer4(self.layer3(self.layer2(self.layer1(x))))
 
 
 # name: (block, layers, widths). "light" is our CPU backbone: a ResNet-10 at quarter width.

@@ -31,10 +31,6 @@ class ModelConfig:
     projector_hidden: int = 2048
     projector_out: int = 512
     prototype_hidden: int = 2048
-    # Add the backbone's stride-8 map (layer2), folded space-to-depth onto the G x G grid, to the
-    # local features through a 1x1 convolution: each cell then sees where inside it the paint lies
-    # at twice the grid's resolution, for the sub-cell offset. Off in the paper's network.
-    fine_features: bool = False
 
     @property
     def grid_size(self) -> int:
@@ -75,12 +71,6 @@ class LaBCLNet(nn.Module):
             nn.Conv2d(self.backbone.out_channels, c, 3, padding=1, bias=False),
             nn.BatchNorm2d(c), nn.ReLU(inplace=True),
         )
-        self.fine = None
-        if config.fine_features:
-            fold = config.output_stride // 8
-            # Starts at zero: a network grown from one without it begins with the same outputs.
-            self.fine = nn.Conv2d(self.backbone.fine_channels * fold * fold, c, 1, bias=False)
-            nn.init.zeros_(self.fine.weight)
         self.cls_id = nn.Conv2d(c, 2, 1)  # background (0) vs junction (1)
         self.cls_sh = nn.Conv2d(c, 2, 1)  # T (0) vs L (1)
         self.reg = nn.Conv2d(c, 4, 1)  # x, y offset in the cell; cos, sin of the direction
@@ -94,10 +84,7 @@ class LaBCLNet(nn.Module):
     def features(self, images: torch.Tensor) -> torch.Tensor:
         """Local features f_i (B, C, G, G) from RGB images scaled 0..255 (uint8 or float)."""
         x = (images.float() - self.mean) / self.std
-        if self.fine is None:
-            return self.neck(self.backbone(x))
-        fine, deep = self.backbone.forward_fine(x)
-        return self.neck(deep) + self.fine(F.pixel_unshuffle(fine, self.config.output_stride // 8))
+        return self.neck(self.backbone(x))
 
     def heads(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
         reg = self.reg(features)

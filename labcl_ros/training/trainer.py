@@ -203,11 +203,8 @@ class Trainer:
         """Weights of another model (the shipped one included) as the starting point."""
         source = load_checkpoint(path)
         wanted, given = self.config.model, source.model.config
-        # The network is convolutional: the same weights run at another input size (and grid). It
-        # may also grow the fine-feature path, which starts at zero (ModelConfig.fine_features).
-        grows = wanted.fine_features and not given.fine_features
-        if dataclasses.replace(given, input_size=wanted.input_size, fine_features=wanted.fine_features) != wanted \
-                or (given.fine_features and not wanted.fine_features):
+        # The network is convolutional: the same weights run at another input size (and grid).
+        if dataclasses.replace(given, input_size=wanted.input_size) != wanted:
             raise ResumeError(f"{path}: its model config {given} differs from {wanted}")
         state = {name: value for name, value in source.model.state_dict().items()
                  if source.has_training_parts or not name.startswith(TRAINING_ONLY_PREFIXES)}
@@ -215,8 +212,7 @@ class Trainer:
         kept = "all parts" if source.has_training_parts else "inference parts; projectors and prototype makers fresh"
         resized = (f"; input {given.input_size} px -> {wanted.input_size} px, G {given.grid_size} -> {wanted.grid_size}"
                    if given.input_size != wanted.input_size else "")
-        grown = "; fine-feature path added, starting at zero" if grows else ""
-        self.log(f"initialised from {path} ({kept}{resized}{grown})")
+        self.log(f"initialised from {path} ({kept}{resized})")
 
     @staticmethod
     def _device(requested: str) -> torch.device:

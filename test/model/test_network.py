@@ -52,24 +52,6 @@ def test_forward_shapes_and_grid_size(tiny_model_config, backbone: str, input_si
     torch.testing.assert_close(packed[:, PRED_SHAPE], torch.softmax(out["sh_logits"], 1)[:, 1])
 
 
-@pytest.mark.parametrize(("backbone", "stride"), [("light", 16), ("light", 32), ("resnet50", 32)])
-def test_fine_features_start_at_zero_and_then_change_the_features(tiny_model_config, backbone, stride) -> None:
-    torch.manual_seed(0)
-    plain_config = small_config(tiny_model_config, backbone, 64 if backbone == "resnet50" else 128, stride)
-    plain = LaBCLNet(plain_config).eval()
-    grown = LaBCLNet(dataclasses.replace(plain_config, fine_features=True)).eval()
-    fold = stride // 8
-    assert grown.fine.in_channels == grown.backbone.fine_channels * fold * fold
-    assert grown.fine.out_channels == plain_config.feature_channels
-    missing, unexpected = grown.load_state_dict(plain.state_dict(), strict=False)
-    assert missing == ["fine.weight"] and unexpected == []
-    images = torch.randint(0, 256, (2, 3, plain_config.input_size, plain_config.input_size), dtype=torch.uint8)
-    with torch.no_grad():
-        torch.testing.assert_close(grown.predict(images), plain.predict(images), rtol=0, atol=0)
-        grown.fine.weight.normal_()
-        assert not torch.allclose(grown.features(images), plain.features(images))
-
-
 def test_inference_forward_skips_training_parts(tiny_model_config) -> None:
     model = LaBCLNet(tiny_model_config).eval()
     images = torch.zeros(1, 3, 128, 128, dtype=torch.uint8)

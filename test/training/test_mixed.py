@@ -220,19 +220,6 @@ def test_init_starts_from_a_models_weights_with_fresh_training_parts(make_config
             assert torch.equal(value, expected[name]), name
     size = config.model.input_size
     assert any(f"input {size} px -> {2 * size} px" in line for line in logged)
-    # It may grow the fine-feature path, which starts at zero: the same predictions at first.
-    finer = make_config(model=dataclasses.replace(config.model, fine_features=True))
-    logged.clear()
-    refined = Trainer(finer, synthetic_data, tmp_path / "finer", progress=False, log=logged.append, init=shipped)
-    assert any("fine-feature path added, starting at zero" in line for line in logged)
-    images = torch.randint(0, 256, (1, 3, size, size), dtype=torch.uint8)
-    with torch.no_grad():
-        torch.testing.assert_close(refined.model.eval().predict(images),
-                                   load_checkpoint(shipped).model.float().eval().predict(images))
-    # But never the reverse: dropping a trained path would change the model.
-    refined_checkpoint = refined.save("last.pt")
-    with pytest.raises(ResumeError, match="differs"):
-        Trainer(config, synthetic_data, tmp_path / "shrunk", progress=False, log=quiet, init=refined_checkpoint)
 
 
 def test_a_mixed_run_trains_and_validates_both_kinds(make_config, synthetic_data: Path, strips: Path,
