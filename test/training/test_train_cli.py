@@ -92,7 +92,7 @@ def test_ship_writes_an_inference_model_and_init_fine_tunes_from_it(make_config,
     assert exit_info.value.code == 2 and "--threshold" in capsys.readouterr().err
 
 
-def test_bad_input_gives_one_error_line(make_config, synthetic_data, tmp_path, capsys) -> None:
+def test_bad_input_gives_one_error_line(make_config, synthetic_data, tmp_path, capsys, tiny_checkpoint) -> None:
     config = write_config(tmp_path / "tiny.yaml", make_config())
     assert main(["--config", config, "--data", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
     assert main(["--config", config, "--data", str(synthetic_data), "--out", str(tmp_path / "o"),
@@ -105,6 +105,9 @@ def test_bad_input_gives_one_error_line(make_config, synthetic_data, tmp_path, c
     assert main(["--config", config, "--data", str(synthetic_data), "--out", str(tmp_path / "o"),
                  "--resume", str(not_a_checkpoint)]) == 2
     assert main(["--data", str(synthetic_data), "--out", str(tmp_path / "o"), "--resume", str(not_a_checkpoint)]) == 2
+    # A checkpoint that records no training config cannot be resumed without --config.
+    assert main(["--data", str(synthetic_data), "--out", str(tmp_path / "o"), "--resume", str(tiny_checkpoint)]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
     assert "dataset folder not found" in err and "batch_size" in err and "temprature" in err and "junk.pt" in err
+    assert "records no training config; give --config" in err
