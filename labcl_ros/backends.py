@@ -215,14 +215,18 @@ def onnx_cache_file(checkpoint: Path, input_size: int) -> Path:
     return cache_dir() / f"{checkpoint.stem}-{digest}-{input_size}px-opset{ONNX_OPSET}.onnx"
 
 
-def _agrees_with_torch(backend: OnnxBackend, network: nn.Module, input_size: int, device: torch.device) -> bool:
-    """One fixed random batch through both: the cache key cannot see a change in the network's code."""
+def max_difference_from_torch(backend: OnnxBackend, network: nn.Module, input_size: int,
+                              batch_size: int = 1) -> float:
+    """Largest |ONNX Runtime - torch| on one fixed random uint8 batch."""
     generator = torch.Generator().manual_seed(0)
-    batch = torch.randint(0, 256, (1, 3, input_size, input_size), dtype=torch.uint8, generator=generator)
+    batch = torch.randint(0, 256, (batch_size, 3, input_size, input_size), dtype=torch.uint8, generator=generator)
+    device = next(network.parameters()).device
     with torch.inference_mode():
         expected = network(batch.to(device)).float().cpu().numpy()
     got = backend(batch)
-    return got.shape == expected.shape and float(np.abs(got - expected).max()) <= ONNX_TOLERANCE
+    if got.shape != expected.shape:
+        return float("inf")
+    return float(np.abs(got - expected).max())
 
 
 def cached_onnx_backend(network: nn.Module, input_size: int, device: torch.device, cache_file: Path) -> OnnxBackend:
@@ -232,7 +236,8 @@ def cached_onnx_backend(network: nn.Module, input_size: int, device: torch.devic
     if cache_file.is_file():
         try:
             backend = OnnxBackend(cache_file, device)
-            if _agrees_with_torch(backend, network, input_size, device):
+            # The cache key cannot see a change in the network's code: one batch must agree.
+            if max_difference_from_torch(backend, network, input_size) <= ONNX_TOLERANCE:
                 return backend
             LOG.warning("the cached ONNX export %s does not match the network; exporting again", cache_file)
         except BackendUnavailableError:
@@ -252,12 +257,12 @@ def cached_onnx_backend(network: nn.Module, input_size: int, device: torch.devic
 
 
 def make_backend(name: str, network: nn.Module, input_size: int, device: torch.device,
-                 torch_options: TorchOptions | None = None, onnx_cache: Path | None = None) -> Backend:
-    """`name` 'auto' is resolved first (resolve_backend); the ONNX export is cached in `onnx_cache`
-    when one is given."""
+                 torch_options: TorchOptions | None = None, checkpoint: Path | None = None) -> Backend:
+    """`name` 'auto' is resolved first (resolve_backend). ONNX Runtime's export of `checkpoint`'s
+    network is cached (onnx_cache_file); without a checkpoint it is made afresh and kept in memory."""
     name = resolve_backend(name, device)
     if name == "torch":
         return TorchBackend(network, device, torch_options)
-    if onnx_cache is not None:
-        return cached_onnx_backend(network, input_size, device, onnx_cache)
+    if checkpoint is not None:
+        return cached_onnx_backend(network, input_size, device, onnx_cache_file(checkpoint, input_size))
     return OnnxBackend.from_network(network, input_size, device)

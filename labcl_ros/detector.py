@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import torch
 
-from labcl_ros.backends import Backend, make_backend, onnx_cache_file, resolve_backend
+from labcl_ros.backends import Backend, make_backend
 from labcl_ros.config import DetectorConfig
 from labcl_ros.decoding import decode_junctions
 from labcl_ros.geometry import (
@@ -136,9 +136,8 @@ class Detector:
         # The backend keeps what it runs (a fused copy, or an ONNX session); the network itself is
         # not kept, so the weights are held once.
         network = InferenceNet(checkpoint.model).eval().to(self.device)
-        backend = resolve_backend(backend, self.device)
-        cache = onnx_cache_file(self.model_path, self.input_size) if backend == "onnx" and cache_export else None
-        self.backend: Backend = make_backend(backend, network, self.input_size, self.device, onnx_cache=cache)
+        self.backend: Backend = make_backend(backend, network, self.input_size, self.device,
+                                             checkpoint=self.model_path if cache_export else None)
         self._config = config or DetectorConfig()
         self._config.validate()
 

@@ -18,7 +18,14 @@ from pathlib import Path
 
 import torch
 
-from labcl_ros.backends import ONNX_OPSET, ONNX_TOLERANCE, BackendUnavailableError, OnnxBackend, export_onnx
+from labcl_ros.backends import (
+    ONNX_OPSET,
+    ONNX_TOLERANCE,
+    BackendUnavailableError,
+    OnnxBackend,
+    export_onnx,
+    max_difference_from_torch,
+)
 from labcl_ros.model.checkpoint import CheckpointError, load_checkpoint
 from labcl_ros.model.network import InferenceNet
 
@@ -41,16 +48,6 @@ def _batch(text: str) -> int | None:
     if value < 1:
         raise argparse.ArgumentTypeError(f"batch size must be at least 1, got {value}")
     return value
-
-
-def max_difference(network: InferenceNet, model: bytes, input_size: int, batch_size: int) -> float:
-    """Largest |ONNX Runtime - torch| on one random uint8 batch."""
-    generator = torch.Generator().manual_seed(0)
-    images = torch.randint(0, 256, (batch_size, 3, input_size, input_size), dtype=torch.uint8, generator=generator)
-    with torch.inference_mode():
-        expected = network(images).numpy()
-    actual = OnnxBackend(model, torch.device("cpu"))(images)
-    return float(abs(actual - expected).max())
 
 
 def export(checkpoint_path: Path, out: Path, batch: int | None, verify: bool) -> str:
@@ -76,7 +73,8 @@ def export(checkpoint_path: Path, out: Path, batch: int | None, verify: bool) ->
              f"prediction {'N' if batch is None else batch} x 6 x {config.grid_size} x {config.grid_size} float32"]
     if verify:
         try:
-            difference = max_difference(network, model, config.input_size, batch or VERIFY_BATCH)
+            difference = max_difference_from_torch(OnnxBackend(model, torch.device("cpu")), network,
+                                                   config.input_size, batch or VERIFY_BATCH)
         except BackendUnavailableError as exc:
             lines.append(f"not compared with torch: {exc}")
         else:

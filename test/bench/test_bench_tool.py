@@ -58,8 +58,10 @@ def test_bench_ablation_on_the_onnx_backend(tiny_checkpoint, tmp_path):
 
 def test_a_random_weight_model_leaves_no_cached_export(tmp_path, monkeypatch):
     monkeypatch.setenv(CACHE_DIR_ENV, str(tmp_path / "cache"))
+    out = tmp_path / "bench.json"
     assert bench.main(["--backbone", "light", "--input-size", "128", "--runs", "2", "--warmup", "0", "--threads", "1",
-                       "--batch-sizes", "1"]) == 0
+                       "--batch-sizes", "1", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["backend"]["name"] == "onnx"  # an export was made, but kept in memory
     assert not (tmp_path / "cache").exists()
 
 
