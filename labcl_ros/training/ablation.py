@@ -3,9 +3,12 @@
 Rows: the baseline (detection losses only, one view), contrastive learning (CL), CL with hard
 negatives (M_B), CL with further attraction (L_A_id), and all three. The baseline and the full
 method train once per seed of `repeat_seeds`, so their difference can be set against the spread
-between seeds. Each run trains in OUT/<row>[_seedS]/ (a finished run is reused, an interrupted
-one resumed), and the table reports the last epoch's validation: slots and junctions under the
-PS2.0 protocol, and PSDet junction positions when the data has strips.
+between seeds. Each run trains in OUT/<row>[_seedS]/ (an interrupted one is resumed from its
+last.pt), and the table reports the last epoch's validation: slots and junctions under the
+PS2.0 protocol, and PSDet junction positions when the data has strips. A finished run leaves
+OUT/<row>/result.json (its config and last validation), which is all a later call reuses, so a
+table that takes several sessions keeps only a few kilobytes per finished row and the running
+row's last.pt.
 """
 
 from __future__ import annotations
@@ -14,7 +17,6 @@ import dataclasses
 import json
 from pathlib import Path
 
-from labcl_ros.model.checkpoint import load_checkpoint
 from labcl_ros.training.config import TrainConfig
 from labcl_ros.training.trainer import LAST, Trainer
 
@@ -43,15 +45,23 @@ def row_config(config: TrainConfig, name: str) -> TrainConfig:
     return dataclasses.replace(config, loss=loss)
 
 
-def _finished(path: Path, config: TrainConfig) -> dict | None:
+RESULT = "result.json"
+
+
+def _finished(row_dir: Path, config: TrainConfig) -> dict | None:
     """The last validation of a finished earlier run of this row, None when there is none yet."""
+    path = row_dir / RESULT
     if not path.is_file():
         return None
-    metadata = load_checkpoint(path).metadata
-    if metadata.get("train_config") != config.to_dict():
+    try:
+        result = json.loads(path.read_text())
+        recorded, validation = result["train_config"], result["validation"]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not an ablation result ({exc}); delete it to train the row again") from exc
+    if recorded != config.to_dict():
         raise ValueError(f"{path}: an earlier run with another config (budget, data or switches); "
                          "choose a new --out for this ablation")
-    return metadata["validation"] if metadata.get("epochs_completed", 0) >= config.epochs else None
+    return validation
 
 
 def _fmt(value: float | None) -> str:
@@ -97,13 +107,14 @@ def run_ablation(config: TrainConfig, data_root: str | Path | None, out_dir: str
     results: dict[str, dict] = {}
     for name, row in runs(config, seeds).items():
         row_dir = out_dir / name
-        done = _finished(row_dir / LAST, row)
+        done = _finished(row_dir, row)
         if done is None:
             resume = row_dir / LAST if (row_dir / LAST).is_file() else None
             trainer = Trainer(row, data_root, row_dir, resume=resume, progress=progress)
             if trainer.fit() == "interrupted":
                 raise KeyboardInterrupt
             done = trainer.history[-1]
+            (row_dir / RESULT).write_text(json.dumps({"train_config": row.to_dict(), "validation": done}, indent=2))
         results[name] = {**done, "seed": row.seed}
     table = format_table(results)
     data = data_root if data_root is not None else ", ".join(source.path for source in config.data)

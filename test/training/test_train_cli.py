@@ -58,13 +58,21 @@ def test_ablation_prints_the_five_rows_with_two_seeds_for_baseline_and_full(make
         baseline = load_checkpoint(out / f"baseline_seed{seed}" / "last.pt").metadata["train_config"]
         assert not baseline["loss"]["contrastive"] and baseline["seed"] == seed
 
-    # Finished rows are reused as they are; another budget in the same folder is refused.
+    # Finished rows are reused from their result.json alone (the checkpoints may be gone); another
+    # budget in the same folder is refused, and so is a damaged result.
+    for checkpoint in out.glob("*/*.pt"):
+        checkpoint.unlink()
     assert main(["--ablation", "--config", config, "--data", str(synthetic_data), "--out", str(out),
                  "--no-progress"]) == 0
     assert capsys.readouterr().out == table
+    assert not list(out.glob("*/*.pt"))  # nothing trained again
     assert main(["--ablation", "--config", config, "--data", str(synthetic_data), "--out", str(out),
                  "--no-progress", "--epochs", "2"]) == 2
     assert "another config" in capsys.readouterr().err
+    (out / "cl" / "result.json").write_text("{")
+    assert main(["--ablation", "--config", config, "--data", str(synthetic_data), "--out", str(out),
+                 "--no-progress"]) == 2
+    assert "not an ablation result" in capsys.readouterr().err
 
 
 def test_ship_writes_an_inference_model_and_init_fine_tunes_from_it(make_config, synthetic_data, tmp_path,
