@@ -18,7 +18,7 @@ labcl_node:
 
     decode:
       score_threshold: 0.98       # junction confidence a grid cell needs (chosen for the shipped model)
-      boundary: 0.05             # drop junctions within this fraction of the image border
+      boundary: 0.06666666666666667  # drop junctions within this fraction of the image border (40 px of 600, where PS2.0 labels none)
       nms_distance: 0.0625       # merge junctions closer than this (fraction of the image)
 
     slots:                       # DMPR-PS slot rules; squared lengths in normalised image units

@@ -46,8 +46,9 @@ class DecodeConfig:
     # 0.97 to 0.99). Logit compensation trains with log q_k added, so the plain logits used at
     # inference score junctions high: a model trained this way needs a high threshold.
     score_threshold: float = 0.98
-    # DMPR-PS drops junctions within 5 % of the border: labels there are unreliable.
-    boundary: float = 0.05
+    # PS2.0 labels no junction within 40 px of its 600 px border (its positions span 41 to 559 px),
+    # so a detection there can only count as false; DMPR-PS's 0.05 (30 px) let those through.
+    boundary: float = 40.0 / 600.0
     # Two junctions closer than this in both x and y are one junction (1 / 16 of the image).
     nms_distance: float = 0.0625
 

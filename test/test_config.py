@@ -21,7 +21,7 @@ from labcl_ros.model.network import ModelConfig
 def test_defaults_are_dmpr_ps_values() -> None:
     config = DetectorConfig()
     config.validate()
-    assert config.decode.boundary == 0.05
+    assert config.decode.boundary == pytest.approx(40 / 600)  # not DMPR-PS's 0.05: PS2.0's label window
     assert config.decode.nms_distance == 0.0625
     assert config.slots.perpendicular_min_sq == pytest.approx(0.044771, abs=1e-6)
     assert config.slots.parallel_max_sq == pytest.approx(0.444495, abs=1e-6)

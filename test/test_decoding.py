@@ -99,7 +99,7 @@ def test_score_threshold_is_inclusive() -> None:
 def test_boundary_filter(row: int, col: int, x: float, y: float, kept: bool) -> None:
     prediction = empty_map(16)
     put(prediction, row, col, score=0.9, x=x, y=y)
-    assert len(decode_junctions(prediction, DecodeConfig(score_threshold=0.5))) == int(kept)
+    assert len(decode_junctions(prediction, DecodeConfig(score_threshold=0.5, boundary=0.05))) == int(kept)
 
 
 def test_nms_keeps_the_higher_score_of_two_close_junctions() -> None:

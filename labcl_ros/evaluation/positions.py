@@ -6,8 +6,8 @@ compared. Matching is one to one, predictions taking the nearest free label gree
 descending score (the PS2.0 matching of labcl_ros.evaluation.matching), so the matches above any
 threshold are a prefix of the whole and one matching serves the whole precision-recall curve.
 
-The boundary band: the decoder drops junctions within `decode.boundary` (0.05, so 30 px of the
-600 px canvas) of the top and bottom edge, as DMPR-PS drops labels there. Those labels cannot be
+The boundary band: the decoder drops junctions within `decode.boundary` (40 px of the 600 px
+canvas) of the top and bottom edge, where PS2.0 labels none. Those labels cannot be
 found by design, so labels in the band are left out of recall and predictions in the band out of
 precision; both are counted and reported. A strip placed in the canvas (labcl_ros.data.psdet)
 spans x 76..524, inside the side bands, so only the top and bottom bands apply.
@@ -30,7 +30,7 @@ from labcl_ros.evaluation.metrics import KindSummary, summarise_kind
 @dataclass(frozen=True)
 class PositionConfig:
     max_distance_px: float = 10.0  # at the 600 px scale, inclusive
-    boundary: float = 0.05  # DetectorConfig.decode.boundary: fraction of the frame height
+    boundary: float = 40.0 / 600.0  # DetectorConfig.decode.boundary: fraction of the frame height
     frame_height: float = 600.0
 
     def validate(self) -> None:

@@ -26,7 +26,7 @@ def point(p: object) -> np.ndarray:
 
 def test_defaults_follow_the_decoder() -> None:
     assert CONFIG.boundary == DetectorConfig().decode.boundary
-    assert CONFIG.band_px == pytest.approx(30.0) and CONFIG.max_distance_px == 10.0
+    assert CONFIG.band_px == pytest.approx(40.0) and CONFIG.max_distance_px == 10.0
 
 
 def test_exact_match() -> None:
@@ -66,8 +66,8 @@ def test_greedy_by_score_not_by_distance() -> None:
 
 
 def test_boundary_band_leaves_labels_and_predictions_out() -> None:
-    # 30 px of 600: v < 30 or v > 570 is in the band, the decoder's own test.
-    assert in_band(np.array([29.9, 30.0, 300.0, 570.0, 570.1]), CONFIG).tolist() == [True, False, False, False, True]
+    # 40 px of 600: v < 40 or v > 560 is in the band, the decoder's own test.
+    assert in_band(np.array([39.9, 40.0, 300.0, 560.0, 560.1]), CONFIG).tolist() == [True, False, False, False, True]
     labels = point([[50, 10], [60, 300], [70, 590]])
     predictions = point([[50, 12], [60, 301], [120, 5]])
     result = match_positions(predictions, [0.9, 0.9, 0.9], labels)
@@ -117,12 +117,12 @@ def test_per_drive_rows_and_the_report() -> None:
     assert (o.true_positives, o.false_positives, o.false_negatives) == (3, 1, 1)
     data = position_summary_dict(overall, groups, CONFIG)
     assert data["overall"]["precision"] == pytest.approx(0.75) and data["overall"]["recall"] == pytest.approx(0.75)
-    assert data["overall"]["excluded_labels"] == 1 and data["band_px"] == pytest.approx(30)
+    assert data["overall"]["excluded_labels"] == 1 and data["band_px"] == pytest.approx(40)
     assert sum(g["true_positives"] for g in data["groups"].values()) == data["overall"]["true_positives"]
     text = format_positions(overall, groups, CONFIG)
     lines = text.splitlines()
     assert "within 10 px" in lines[0] and "score >= 0.5" in lines[0]
-    assert "30 px of the top or bottom edge" in lines[1] and "left out" in lines[1]
+    assert "40 px of the top or bottom edge" in lines[1] and "left out" in lines[1]
     rows = {line.split()[0]: line.split() for line in lines[2:] if line and not line.startswith("-")}
     assert rows["Oblique/d_R"][1:7] == ["2", "3", "3", "2", "1", "1"]
     assert rows["overall"][7:9] == ["0.750", "0.750"]

@@ -375,7 +375,7 @@ def test_psdet_with_the_shipped_model_prints_rows_per_drive_and_a_consistent_sum
     printed = capsys.readouterr().out
     assert f"operating threshold: score >= {DEFAULT_THRESHOLD:g}" in printed
     assert "position-only junctions" in printed and "within 10 px" in printed
-    assert "within 30 px of the top or bottom edge" in printed
+    assert "within 40 px of the top or bottom edge" in printed
     rows = psdet_rows(printed)
     assert set(rows) == {"Oblique/d_R", "Grass/g_L", "overall"}
     assert rows["Oblique/d_R"][1:3] == ["3", "5"] and rows["Grass/g_L"][1:3] == ["2", "2"]
@@ -420,7 +420,7 @@ def test_psdet_maps_canvas_detections_back_to_the_strip(tmp_path: Path, monkeypa
             assert image.shape == (600, 600, 3)
             count, _, _, centres = cv2.connectedComponentsWithStats((image[..., 0] > 200).astype(np.uint8))
             x, y = centres[1:, 0] + 0.5, centres[1:, 1] + 0.5  # pixel centres to continuous coordinates
-            inside = (y >= 30) & (y <= 570)  # what the decoder's boundary keeps
+            inside = (y >= 40) & (y <= 560)  # what the decoder's boundary keeps
             n = int(inside.sum())
             found = Junctions(x[inside] / 600, y[inside] / 600, np.zeros(n), np.full(n, SHAPE_T), np.full(n, 0.99))
             detections.append(Detection(found, Slots.empty(), (600, 600)))
