@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from labcl_ros.config import ConfigError
+from labcl_ros.config import ConfigError, DecodeConfig
 from labcl_ros.evaluation.matching import MatchResult, greedy_match
 from labcl_ros.evaluation.metrics import KindSummary, summarise_kind
 
@@ -30,7 +30,7 @@ from labcl_ros.evaluation.metrics import KindSummary, summarise_kind
 @dataclass(frozen=True)
 class PositionConfig:
     max_distance_px: float = 10.0  # at the 600 px scale, inclusive
-    boundary: float = 40.0 / 600.0  # DetectorConfig.decode.boundary: fraction of the frame height
+    boundary: float = DecodeConfig.boundary  # the decoder's band: fraction of the frame height
     frame_height: float = 600.0
 
     def validate(self) -> None:
