@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labcl_ros.data.labels import GroundTruth
+from labcl_ros.evaluation.errors import JunctionErrors, junction_errors
 from labcl_ros.evaluation.matching import EvalConfig, MatchResult, match_junctions, match_slots, slot_ends
 from labcl_ros.structures import Junctions
 
@@ -21,6 +22,7 @@ class ImageResult:
     category: str | None
     junctions: MatchResult
     slots: MatchResult
+    junction_errors: JunctionErrors  # at the EvalConfig's score threshold
 
 
 def evaluate_image(name: str, predicted: Junctions, predicted_slot_pairs: np.ndarray,
@@ -30,7 +32,7 @@ def evaluate_image(name: str, predicted: Junctions, predicted_slot_pairs: np.nda
     junctions = match_junctions(predicted, truth.junctions, config)
     slots = match_slots(slot_ends(predicted, predicted_slot_pairs), predicted_slot_scores,
                         slot_ends(truth.junctions, truth.slots), config)
-    return ImageResult(name, category, junctions, slots)
+    return ImageResult(name, category, junctions, slots, junction_errors(predicted, truth.junctions, junctions, config))
 
 
 @dataclass

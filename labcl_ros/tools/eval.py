@@ -63,6 +63,7 @@ from labcl_ros.data.psdet import (
     to_canvas,
 )
 from labcl_ros.data.pseudo_labels import paint_directions, side_normal
+from labcl_ros.evaluation.errors import JunctionErrors, format_errors
 from labcl_ros.evaluation.matching import EvalConfig
 from labcl_ros.evaluation.metrics import ImageResult, evaluate_image, summarise, summarise_by_category
 from labcl_ros.evaluation.positions import (
@@ -124,8 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog=PROG,
         description="Score parking-slot detections with the PS2.0 protocol (DMPR-PS, LaB-CL): a junction\n"
                     "matches within 10 px at 600 px, 30 degrees and the same shape; a slot when both of its\n"
-                    "ordered ends do. Prints precision and recall at the operating threshold, the 11-point AP\n"
-                    "and a per-category table; with --out writes summary.json and pr_curve.png. --psdet scores\n"
+                    "ordered ends do. Prints precision and recall at the operating threshold, the 11-point AP,\n"
+                    "why junctions were missed or false, and a per-category table; with --out writes\n"
+                    "summary.json and pr_curve.png. --psdet scores\n"
                     "PSDet strips by junction position only, per drive. Every mode prints its threshold.",
         epilog="examples:\n"
                "  labcl_eval --data ps2.0 --checkpoint model.pt --out runs/eval\n"
@@ -499,6 +501,8 @@ def _report(args: argparse.Namespace, config: EvalConfig, results: list[ImageRes
     overall = summarise(results, config.score_threshold)
     by_category = summarise_by_category(results, config.score_threshold)
     print(format_overall(overall))
+    errors = sum((image.junction_errors for image in results), JunctionErrors())
+    print(format_errors(errors, config))
     table = format_categories(by_category)
     if table:
         print(table)
@@ -512,7 +516,8 @@ def _report(args: argparse.Namespace, config: EvalConfig, results: list[ImageRes
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         write_json(args.out / "summary.json",
-                   {**summary_dict(overall, by_category, config, skipped, sources), "sweep": sweep})
+                   {**summary_dict(overall, by_category, config, skipped, sources),
+                    "junction_errors": dataclasses.asdict(errors), "sweep": sweep})
         pr_figure(overall).savefig(args.out / "pr_curve.png")
         print(f"wrote {args.out / 'summary.json'} and {args.out / 'pr_curve.png'}")
 

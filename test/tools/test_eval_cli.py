@@ -91,6 +91,12 @@ def test_gt_pred_end_to_end_with_categories_and_skipped_files(tmp_path: Path, ca
     assert "slots      precision 0.3333  recall 0.3333" in printed
     assert "indoor" in printed and "outdoor" in printed
     assert "skipped 2 files (each listed in" in printed
+    # The classes of the errors add up to the operating point: i2's first junction, 20 px off, is
+    # both the miss and the false detection.
+    errors = summary["junction_errors"]
+    assert sum(v for k, v in errors.items() if k.startswith("missed_")) == j["false_negatives"] == 1
+    assert sum(v for k, v in errors.items() if k.startswith("false_")) == j["false_positives"] == 1
+    assert "missed junctions 1:" in printed and "false junctions 1:" in printed
     assert any(line.startswith("skipped ") and "stray.json" in line for line in printed.splitlines())
 
     # Now give the broken label a prediction: the bad label is reported by name, the rest still scored.

@@ -1,0 +1,103 @@
+"""Why junctions were missed and why detections were false, at the operating threshold.
+
+Precision and recall say how many; retraining or tuning needs to know what kind. Each missed
+label is put in one class by its nearest detection at or above the threshold: none within twice
+the match distance (20 px at 600 px: not found), between one and two match distances (found but
+placed too far), within the match distance but its direction off by the protocol's angle or more,
+within it with the direction right but the other shape, or all of that right but taken by another
+label (one to one). Each false detection is classed by its nearest label in the same way: none
+within two match distances, one between one and two, or one within the match distance (wrong
+direction or shape, or the label already taken). Such a breakdown found that DMPR-PS's 30 px border
+let through detections where PS2.0 labels none (`decode.boundary`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from labcl_ros.evaluation.matching import EvalConfig, MatchResult
+from labcl_ros.slots.rules import angle_diff
+from labcl_ros.structures import Junctions
+
+NEAR_FACTOR = 2.0  # "near" reaches this many match distances
+
+
+@dataclass
+class JunctionErrors:
+    missed_not_found: int = 0  # no detection within two match distances
+    missed_misplaced: int = 0  # the nearest detection one to two match distances away
+    missed_direction: int = 0  # within the match distance, direction off by the protocol's angle or more
+    missed_shape: int = 0  # within it, direction right, the other shape
+    missed_taken: int = 0  # a matching detection went to another label
+    false_no_label_near: int = 0  # no label within two match distances
+    false_misplaced: int = 0  # the nearest label one to two match distances away
+    false_at_a_label: int = 0  # within the match distance of a label: wrong direction or shape, or taken
+
+    def __add__(self, other: JunctionErrors) -> JunctionErrors:
+        return JunctionErrors(*(a + b for a, b in zip(dataclasses.astuple(self), dataclasses.astuple(other))))
+
+    @property
+    def missed(self) -> int:
+        return (self.missed_not_found + self.missed_misplaced + self.missed_direction + self.missed_shape
+                + self.missed_taken)
+
+    @property
+    def false(self) -> int:
+        return self.false_no_label_near + self.false_misplaced + self.false_at_a_label
+
+
+def junction_errors(predicted: Junctions, labelled: Junctions, match: MatchResult, config: EvalConfig
+                    ) -> JunctionErrors:
+    """The classes of one image's misses and false detections at `config.score_threshold`;
+    `match` is `match_junctions(predicted, labelled, config)`."""
+    kept = predicted.score >= config.score_threshold
+    matched_labels = np.zeros(len(labelled), dtype=bool)
+    matched_labels[match.matched_label[kept & match.true_positive]] = True
+    near = config.max_squared_distance * NEAR_FACTOR ** 2
+    squared = ((predicted.x[kept, None] - labelled.x[None, :]) ** 2
+               + (predicted.y[kept, None] - labelled.y[None, :]) ** 2)  # (kept predictions, labels)
+    errors = JunctionErrors()
+
+    missed = ~matched_labels
+    if missed.any():
+        if squared.shape[0] == 0:
+            errors.missed_not_found = int(missed.sum())
+        else:
+            nearest = np.argmin(squared, axis=0)
+            distance = squared[nearest, np.arange(len(labelled))]
+            close = distance < config.max_squared_distance
+            nearby = predicted.select(np.flatnonzero(kept)[nearest])
+            wrong_direction = angle_diff(nearby.direction, labelled.direction) >= config.max_direction_angle
+            wrong_shape = nearby.shape != labelled.shape
+            errors.missed_not_found = int(np.sum(missed & (distance >= near)))
+            errors.missed_misplaced = int(np.sum(missed & (distance < near) & ~close))
+            errors.missed_direction = int(np.sum(missed & close & wrong_direction))
+            errors.missed_shape = int(np.sum(missed & close & ~wrong_direction & wrong_shape))
+            errors.missed_taken = int(np.sum(missed & close & ~wrong_direction & ~wrong_shape))
+
+    false = ~match.true_positive[kept]
+    if false.any():
+        if squared.shape[1] == 0:
+            errors.false_no_label_near = int(false.sum())
+        else:
+            distance = squared.min(axis=1)
+            errors.false_no_label_near = int(np.sum(false & (distance >= near)))
+            errors.false_misplaced = int(np.sum(false & (distance < near) & (distance >= config.max_squared_distance)))
+            errors.false_at_a_label = int(np.sum(false & (distance < config.max_squared_distance)))
+    return errors
+
+
+def format_errors(errors: JunctionErrors, config: EvalConfig, image_px: float = 600.0) -> str:
+    """Two lines for the report; distances in pixels of an `image_px` image."""
+    match_px = float(np.sqrt(config.max_squared_distance)) * image_px
+    near_px = match_px * NEAR_FACTOR
+    return (f"missed junctions {errors.missed}: {errors.missed_not_found} with no detection within {near_px:.0f} px, "
+            f"{errors.missed_misplaced} found {match_px:.0f} to {near_px:.0f} px away, "
+            f"{errors.missed_direction} with the direction off, {errors.missed_shape} with the other shape, "
+            f"{errors.missed_taken} whose detection matched another label\n"
+            f"false junctions {errors.false}: {errors.false_no_label_near} with no label within {near_px:.0f} px, "
+            f"{errors.false_misplaced} {match_px:.0f} to {near_px:.0f} px from one, "
+            f"{errors.false_at_a_label} at a label (direction, shape, or the label taken)")

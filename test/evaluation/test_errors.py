@@ -1,0 +1,77 @@
+"""The classes of missed and false junctions, on hand-made cases at the 600 px scale."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from labcl_ros.evaluation.errors import JunctionErrors, format_errors, junction_errors
+from labcl_ros.evaluation.matching import EvalConfig, match_junctions
+from labcl_ros.structures import SHAPE_L, SHAPE_T, Junctions
+
+CONFIG = EvalConfig(score_threshold=0.5)
+
+
+def junctions(rows: list[tuple[float, float, float, int, float]]) -> Junctions:
+    """Rows of (x px, y px, direction degrees, shape, score)."""
+    if not rows:
+        return Junctions.empty()
+    x, y, direction, shape, score = (np.array(column, dtype=np.float64) for column in zip(*rows))
+    return Junctions(x / 600, y / 600, np.radians(direction), shape.astype(np.int64), score)
+
+
+def errors(predicted: Junctions, labelled: Junctions, config: EvalConfig = CONFIG) -> JunctionErrors:
+    return junction_errors(predicted, labelled, match_junctions(predicted, labelled, config), config)
+
+
+def test_each_miss_and_each_false_detection_gets_its_class() -> None:
+    labelled = junctions([
+        (100, 100, 0, SHAPE_T, 1),  # found exactly
+        (300, 100, 0, SHAPE_T, 1),  # nothing near: not found
+        (100, 300, 0, SHAPE_T, 1),  # a detection 15 px away: misplaced
+        (300, 300, 0, SHAPE_T, 1),  # 3 px away, direction 40 degrees off
+        (500, 300, 0, SHAPE_T, 1),  # 3 px away, the other shape
+        (500, 500, 0, SHAPE_T, 1),  # a below-threshold detection only: not found
+    ])
+    predicted = junctions([
+        (100, 100, 0, SHAPE_T, 0.9),
+        (115, 300, 0, SHAPE_T, 0.9),
+        (303, 300, 40, SHAPE_T, 0.9),
+        (503, 300, 0, SHAPE_L, 0.9),
+        (500, 500, 0, SHAPE_T, 0.4),
+        (450, 100, 0, SHAPE_T, 0.9),  # no label within 20 px
+    ])
+    found = errors(predicted, labelled)
+    assert (found.missed_not_found, found.missed_misplaced, found.missed_direction, found.missed_shape,
+            found.missed_taken) == (2, 1, 1, 1, 0)
+    assert (found.false_no_label_near, found.false_misplaced, found.false_at_a_label) == (1, 1, 2)
+    # The classes add up to the operating point's counts.
+    match = match_junctions(predicted, labelled, CONFIG)
+    kept = predicted.score >= CONFIG.score_threshold
+    assert found.false == int(np.sum(kept & ~match.true_positive))
+    assert found.missed == len(labelled) - int(np.sum(kept & match.true_positive))
+
+
+def test_two_labels_within_reach_of_one_detection_leave_one_taken() -> None:
+    labelled = junctions([(100, 100, 0, SHAPE_T, 1), (106, 100, 0, SHAPE_T, 1)])
+    predicted = junctions([(103, 100, 0, SHAPE_T, 0.9)])
+    found = errors(predicted, labelled)
+    assert found.missed == found.missed_taken == 1 and found.false == 0
+
+
+def test_empty_sides_and_the_sum() -> None:
+    nothing = errors(junctions([]), junctions([(100, 100, 0, SHAPE_T, 1)]))
+    unlabelled = errors(junctions([(100, 100, 0, SHAPE_T, 0.9)]), junctions([]))
+    assert nothing == JunctionErrors(missed_not_found=1)
+    assert unlabelled == JunctionErrors(false_no_label_near=1)
+    total = nothing + unlabelled
+    assert (total.missed, total.false) == (1, 1)
+    assert errors(junctions([]), junctions([])) == JunctionErrors()
+
+
+def test_the_report_names_the_distances_of_the_config() -> None:
+    wide = EvalConfig(max_squared_distance=(15 / 600) ** 2, max_direction_angle=math.radians(30))
+    text = format_errors(JunctionErrors(missed_misplaced=2, false_at_a_label=1), wide)
+    assert "missed junctions 2:" in text and "2 found 15 to 30 px away" in text
+    assert "false junctions 1:" in text and "1 at a label" in text
