@@ -7,8 +7,9 @@ placed too far), within the match distance but its direction off by the protocol
 within it with the direction right but the other shape, or all of that right but taken by another
 label (one to one). Each false detection is classed by its nearest label in the same way: none
 within two match distances, one between one and two, or one within the match distance (wrong
-direction or shape, or the label already taken). Such a breakdown found that DMPR-PS's 30 px border
-let through detections where PS2.0 labels none (`decode.boundary`).
+direction or shape, or the label already taken). The false detections with no label near, looked
+at where they lay, showed DMPR-PS's 30 px border letting through detections where PS2.0 labels
+none (`decode.boundary`).
 """
 
 from __future__ import annotations
