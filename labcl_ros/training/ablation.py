@@ -99,13 +99,19 @@ def runs(config: TrainConfig, repeat_seeds: tuple[int, ...]) -> dict[str, TrainC
 
 def run_ablation(config: TrainConfig, data_root: str | Path | None, out_dir: str | Path, progress: bool = True,
                  repeat_seeds: tuple[int, ...] | None = None) -> str:
-    """Train (or reuse) every run and return the table; it is also written to OUT/ablation.md.
-    `data_root` None trains on the config's `data` mixture; `repeat_seeds` defaults to the
-    config's seed and the next one."""
+    """Train (or reuse) every run and return the table. OUT/ablation.md and ablation.json are
+    written after each finished run, with the runs still to train named, so a table that takes
+    several sessions shows its rows so far. `data_root` None trains on the config's `data`
+    mixture; `repeat_seeds` defaults to the config's seed and the next one."""
     out_dir = Path(out_dir)
     seeds = repeat_seeds if repeat_seeds is not None else (config.seed, config.seed + 1)
+    planned = runs(config, seeds)
+    data = data_root if data_root is not None else ", ".join(source.path for source in config.data)
+    steps = f", {config.steps_per_epoch} steps each" if config.steps_per_epoch else ""
+    header = (f"Table 2 ablation: {config.epochs} epochs{steps}, batch {config.batch_size}, seeds {list(seeds)} "
+              f"for {', '.join(REPEATED)}, seed {config.seed} otherwise, data {data}\n\n")
     results: dict[str, dict] = {}
-    for name, row in runs(config, seeds).items():
+    for name, row in planned.items():
         row_dir = out_dir / name
         done = _finished(row_dir, row)
         if done is None:
@@ -116,11 +122,8 @@ def run_ablation(config: TrainConfig, data_root: str | Path | None, out_dir: str
             done = trainer.history[-1]
             (row_dir / RESULT).write_text(json.dumps({"train_config": row.to_dict(), "validation": done}, indent=2))
         results[name] = {**done, "seed": row.seed}
-    table = format_table(results)
-    data = data_root if data_root is not None else ", ".join(source.path for source in config.data)
-    steps = f", {config.steps_per_epoch} steps each" if config.steps_per_epoch else ""
-    header = (f"Table 2 ablation: {config.epochs} epochs{steps}, batch {config.batch_size}, seeds {list(seeds)} "
-              f"for {', '.join(REPEATED)}, seed {config.seed} otherwise, data {data}\n\n")
-    (out_dir / "ablation.md").write_text(header + table + "\n")
-    (out_dir / "ablation.json").write_text(json.dumps(results, indent=2))
-    return header + table
+        remaining = [run for run in planned if run not in results]
+        footer = f"\n\nstill to train: {', '.join(remaining)}" if remaining else ""
+        (out_dir / "ablation.md").write_text(header + format_table(results) + footer + "\n")
+        (out_dir / "ablation.json").write_text(json.dumps(results, indent=2))
+    return header + format_table(results)

@@ -9,6 +9,7 @@ import yaml
 
 from labcl_ros.model.checkpoint import load_checkpoint
 from labcl_ros.tools.train import main
+from labcl_ros.training.trainer import Trainer
 
 
 def write_config(path, config) -> str:
@@ -40,7 +41,7 @@ def test_train_resume_and_plot_embeddings(make_config, synthetic_data, tmp_path,
 
 
 def test_ablation_prints_the_five_rows_with_two_seeds_for_baseline_and_full(make_config, synthetic_data, tmp_path,
-                                                                           capsys) -> None:
+                                                                           capsys, monkeypatch) -> None:
     config = write_config(tmp_path / "tiny.yaml", make_config(epochs=1, max_images=2))
     out = tmp_path / "ablation"
     assert main(["--ablation", "--config", config, "--data", str(synthetic_data), "--out", str(out),
@@ -51,7 +52,8 @@ def test_ablation_prints_the_five_rows_with_two_seeds_for_baseline_and_full(make
                 "| CL + hard negatives + attraction | 4 |"):
         assert row in table
     assert table.count("\n| ") == 8  # the header and seven runs
-    assert (out / "ablation.md").is_file()
+    assert (out / "ablation.md").read_text().rstrip().endswith(table.rstrip().splitlines()[-1])
+    assert "still to train" not in (out / "ablation.md").read_text()
     contrastive = load_checkpoint(out / "cl_attraction" / "last.pt").metadata["train_config"]["loss"]
     assert contrastive["contrastive"] and contrastive["further_attraction"] and not contrastive["hard_negatives"]
     for seed in (3, 4):
@@ -66,6 +68,14 @@ def test_ablation_prints_the_five_rows_with_two_seeds_for_baseline_and_full(make
                  "--no-progress"]) == 0
     assert capsys.readouterr().out == table
     assert not list(out.glob("*/*.pt"))  # nothing trained again
+    # A run stopped on its way leaves the table of the runs so far, naming the rest.
+    (out / "cl_hard_negatives_attraction_seed4" / "result.json").unlink()
+    monkeypatch.setattr(Trainer, "fit", lambda self: "interrupted")
+    assert main(["--ablation", "--config", config, "--data", str(synthetic_data), "--out", str(out),
+                 "--no-progress"]) == 130  # as after Ctrl-C
+    partial = (out / "ablation.md").read_text()
+    assert partial.count("\n| ") == 7 and "still to train: cl_hard_negatives_attraction_seed4" in partial
+    monkeypatch.undo()
     assert main(["--ablation", "--config", config, "--data", str(synthetic_data), "--out", str(out),
                  "--no-progress", "--epochs", "2"]) == 2
     assert "another config" in capsys.readouterr().err
