@@ -7,9 +7,7 @@ placed too far), within the match distance but its direction off by the protocol
 within it with the direction right but the other shape, or all of that right but taken by another
 label (one to one). Each false detection is classed by its nearest label in the same way: none
 within two match distances, one between one and two, or one within the match distance (wrong
-direction or shape, or the label already taken). The false detections with no label near, looked
-at where they lay, showed DMPR-PS's 30 px border letting through detections where PS2.0 labels
-none (`decode.boundary`).
+direction or shape, or the label already taken).
 """
 
 from __future__ import annotations
@@ -19,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from labcl_ros.evaluation.matching import EvalConfig, MatchResult
+from labcl_ros.evaluation.matching import EvalConfig, MatchResult, junction_match_matrix
 from labcl_ros.slots.rules import angle_diff
 from labcl_ros.structures import Junctions
 
@@ -58,8 +56,7 @@ def junction_errors(predicted: Junctions, labelled: Junctions, match: MatchResul
     matched_labels = np.zeros(len(labelled), dtype=bool)
     matched_labels[match.matched_label[kept & match.true_positive]] = True
     near = config.max_squared_distance * NEAR_FACTOR ** 2
-    squared = ((predicted.x[kept, None] - labelled.x[None, :]) ** 2
-               + (predicted.y[kept, None] - labelled.y[None, :]) ** 2)  # (kept predictions, labels)
+    _, squared = junction_match_matrix(predicted.select(np.flatnonzero(kept)), labelled, config)
     errors = JunctionErrors()
 
     missed = ~matched_labels

@@ -17,6 +17,7 @@ import dataclasses
 import json
 from pathlib import Path
 
+from labcl_ros.data.labels import write_json
 from labcl_ros.training.config import TrainConfig
 from labcl_ros.training.trainer import LAST, Trainer
 
@@ -120,10 +121,10 @@ def run_ablation(config: TrainConfig, data_root: str | Path | None, out_dir: str
             if trainer.fit() == "interrupted":
                 raise KeyboardInterrupt
             done = trainer.history[-1]
-            (row_dir / RESULT).write_text(json.dumps({"train_config": row.to_dict(), "validation": done}, indent=2))
+            write_json(row_dir / RESULT, {"train_config": row.to_dict(), "validation": done})
         results[name] = {**done, "seed": row.seed}
         remaining = [run for run in planned if run not in results]
         footer = f"\n\nstill to train: {', '.join(remaining)}" if remaining else ""
         (out_dir / "ablation.md").write_text(header + format_table(results) + footer + "\n")
-        (out_dir / "ablation.json").write_text(json.dumps(results, indent=2))
+        write_json(out_dir / "ablation.json", results)
     return header + format_table(results)
