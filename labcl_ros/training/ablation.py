@@ -117,7 +117,8 @@ def run_ablation(config: TrainConfig, data_root: str | Path | None, out_dir: str
         done = _finished(row_dir, row)
         if done is None:
             resume = row_dir / LAST if (row_dir / LAST).is_file() else None
-            trainer = Trainer(row, data_root, row_dir, resume=resume, progress=progress)
+            trainer = Trainer(row, data_root, row_dir, resume=resume, progress=progress,
+                              continue_hint="the same labcl_train --ablation command (it resumes this run)")
             if trainer.fit() == "interrupted":
                 raise KeyboardInterrupt
             done = trainer.history[-1]

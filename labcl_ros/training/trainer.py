@@ -103,10 +103,12 @@ class Trainer:
                  progress: bool = True, init_method: str | None = None,
                  log: Callable[[str], None] | None = None,
                  step_callback: Callable[[Trainer], None] | None = None,
-                 init: str | Path | None = None) -> None:
+                 init: str | Path | None = None, continue_hint: str | None = None) -> None:
         """`data_root`: one PS2.0-layout folder, or None for the config's `data` mixture.
         `init`: start from a model's weights (a fresh run; training-only parts the file lacks
-        start from scratch); `resume`: continue a run exactly."""
+        start from scratch); `resume`: continue a run exactly. `continue_hint`: what the
+        interrupted line tells the user to run (a caller that resumes by itself, such as the
+        ablation, names its own command); default `--resume` of the checkpoint written."""
         config.validate()
         self.config = config
         self.context = context or context_from_environment()
@@ -116,6 +118,7 @@ class Trainer:
         self.progress = progress and self.context.is_main
         self._log = log or (lambda text: print(text, file=sys.stderr, flush=True))
         self.step_callback = step_callback
+        self.continue_hint = continue_hint
         self.stop_requested = False
         self._last_plot = -math.inf
 
@@ -294,7 +297,7 @@ class Trainer:
                     self.save(LAST)
                     self.plot()
                     self.log(f"interrupted: wrote {self.out_dir / LAST} (epoch {self.epoch + 1}, step {self.step}); "
-                             f"continue with --resume {self.out_dir / LAST}")
+                             f"continue with {self.continue_hint or f'--resume {self.out_dir / LAST}'}")
                     return "interrupted"
                 self._end_epoch(time.perf_counter() - epoch_start)
                 if any_rank(self.stop_requested, self.context, self.device):

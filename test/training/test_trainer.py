@@ -44,10 +44,12 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_continues_exactly(make_config, sy
         if trainer.global_step == 4:  # mid-epoch: 3 steps per epoch
             signal.raise_signal(signal.SIGINT)
 
-    stopped = Trainer(config, synthetic_data, tmp_path / "split", progress=False, log=quiet,
-                      step_callback=press_ctrl_c)
+    lines: list[str] = []
+    stopped = Trainer(config, synthetic_data, tmp_path / "split", progress=False, log=lines.append,
+                      step_callback=press_ctrl_c, continue_hint="the same command")
     before = signal.getsignal(signal.SIGINT)  # SIG_IGN when the suite runs as a background job
     assert stopped.fit() == "interrupted"
+    assert lines[-1].endswith("(epoch 2, step 1); continue with the same command"), lines[-1]
     assert (stopped.epoch, stopped.step) == (1, 1)
     state = load_checkpoint(tmp_path / "split" / "last.pt").training_state
     assert (state["epoch"], state["step"], state["global_step"]) == (1, 1, 4)
