@@ -19,7 +19,7 @@ its length class and which ends give a separator). The third-point test and the 
 needs in one call. The index tables that only depend on the number of junctions are built once per
 count. Both paths keep the reference's order of floating-point operations, so the tests compare
 the same values (but for numpy's arctan2, which can differ from math.atan2 in the last bit).
-`labcl_bench` times both paths against the per-pair reference (`labcl_ros.bench.reference_rules`)
+`labcl_bench` times both paths against the per-pair reference (`labcl_ros.harness.reference_rules`)
 at 1 to 30 junctions; tests check that all three agree.
 """
 

@@ -16,18 +16,11 @@ Speed does not depend on the weights, so random weights time the same as trained
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import logging
-import os
 import platform
-import signal
-import subprocess
 import sys
 import tempfile
-import threading
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,37 +29,30 @@ import cv2
 import numpy as np
 import torch
 
-from labcl_ros.backends import (
-    BACKENDS,
-    CACHE_DIR_ENV,
-    PRECISIONS,
-    BackendUnavailableError,
-    OnnxBackend,
-    TorchBackend,
-    TorchOptions,
-)
-from labcl_ros.bench.flops import count_cost
-from labcl_ros.bench.hardware import matmul_rate, peak_resident_mb
-from labcl_ros.bench.stages import (
-    RawImage,
+from labcl_ros.backends import BACKENDS, PRECISIONS, BackendUnavailableError, TorchBackend, TorchOptions
+from labcl_ros.config import ConfigError
+from labcl_ros.cpu_features import cpu_name, cpu_supports_bf16
+from labcl_ros.data.synth import render_scene
+from labcl_ros.detector import Detector, DeviceError, default_model_path
+from labcl_ros.harness.flops import count_cost
+from labcl_ros.harness.forward import ablation
+from labcl_ros.harness.hardware import matmul_rate, peak_resident_mb
+from labcl_ros.harness.models import model_config_from_yaml, random_checkpoint
+from labcl_ros.harness.node_latency import NodeLatencyError, node_available, node_latency
+from labcl_ros.harness.stages import (
     Timing,
     batch_throughput,
     compare_rules,
     compare_slot_rules,
     detector_stages,
-    time_call,
+    message_building,
 )
-from labcl_ros.config import ConfigError, from_dict, load_yaml
-from labcl_ros.cpu_features import cpu_name, cpu_supports_bf16
-from labcl_ros.data.synth import render_scene
-from labcl_ros.detector import Detector, DeviceError, default_model_path
 from labcl_ros.imaging import SUPPORTED_ENCODINGS
-from labcl_ros.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from labcl_ros.model.network import InferenceNet, LaBCLNet, ModelConfig
-from labcl_ros.ros.fastdds import large_shm_profile, profile_environment
+from labcl_ros.model.checkpoint import CheckpointError, load_checkpoint
+from labcl_ros.model.network import InferenceNet, ModelConfig
+from labcl_ros.ros.fastdds import large_shm_profile
 
 PROG = "labcl_bench"
-LOG = logging.getLogger(__name__)
 RULE_JUNCTION_COUNTS = (2, 5, 10, 20)
 # The slot rules alone at every count up to 30 (a PS2.0 image has 1 to 5 junctions, 2 at the median).
 SLOT_RULE_COUNTS = tuple(range(1, 31))
@@ -87,27 +73,12 @@ class ModelChoice:
     weights: str  # what the figures were measured with, for the output
 
 
-def _model_config_from_yaml(path: Path) -> ModelConfig:
-    data = load_yaml(path)
-    if "model" not in data:
-        raise BenchError(f"{path}: no 'model' section to take the architecture from")
-    config = from_dict(ModelConfig, data["model"], str(path), "model.")
-    config.validate()
-    return config
-
-
-def _random_checkpoint(config: ModelConfig, folder: Path) -> Path:
-    torch.manual_seed(0)
-    model = LaBCLNet(config).eval()
-    return save_checkpoint(folder / "random.pt", model, {"note": "random weights for labcl_bench"}, inference_only=True)
-
-
 def choose_model(args: argparse.Namespace, folder: Path) -> ModelChoice:
     if args.model:
         return ModelChoice(Path(args.model), f"checkpoint {args.model}")
     if args.config:
-        config = _model_config_from_yaml(Path(args.config))
-        return ModelChoice(_random_checkpoint(config, folder), f"random weights, architecture of {args.config}")
+        config = model_config_from_yaml(Path(args.config))
+        return ModelChoice(random_checkpoint(config, folder), f"random weights, architecture of {args.config}")
     if args.backbone or args.input_size:
         try:
             config = ModelConfig(backbone=args.backbone or ModelConfig.backbone,
@@ -115,7 +86,7 @@ def choose_model(args: argparse.Namespace, folder: Path) -> ModelChoice:
             config.validate()
         except ValueError as exc:
             raise BenchError(str(exc)) from exc
-        return ModelChoice(_random_checkpoint(config, folder),
+        return ModelChoice(random_checkpoint(config, folder),
                            f"random weights, {config.backbone} at {config.input_size} px")
     shipped = default_model_path()
     return ModelChoice(shipped, f"shipped model {shipped.name}")
@@ -133,220 +104,6 @@ def bench_image(path: str | None) -> np.ndarray:
 def torch_options(args: argparse.Namespace) -> TorchOptions:
     return TorchOptions(fuse_batchnorm=not args.no_fuse_bn, channels_last=not args.no_channels_last,
                         precision=args.precision)
-
-
-def ablation(detector: Detector, network: torch.nn.Module, image: np.ndarray, runs: int,
-             warmup: int) -> list[dict[str, Any]]:
-    """Forward latency of each backend option on the same batch, and its largest output
-    difference from plain eager fp32 (as `Detector.forward` returns it)."""
-    batch = detector.preprocess([image])
-    plain = TorchBackend(network, detector.device, TorchOptions(fuse_batchnorm=False, channels_last=False))
-    default = TorchBackend(network, detector.device, TorchOptions())
-    reference = plain(batch)
-
-    def autograd_on() -> np.ndarray:
-        return plain.module(batch.to(detector.device)).detach().float().cpu().numpy()
-
-    variants: list[tuple[str, Callable[[], np.ndarray]]] = [
-        ("eager fp32, autograd on (no inference_mode)", autograd_on),
-        ("eager fp32, inference_mode", lambda: plain(batch)),
-    ]
-    fused = TorchBackend(network, detector.device, TorchOptions(channels_last=False))
-    variants.append(("+ BN fused", lambda: fused(batch)))
-    variants.append(("+ BN fused + channels_last (default)", lambda: default(batch)))
-    if detector.device.type == "cuda" or cpu_supports_bf16():
-        bf16 = TorchBackend(network, detector.device, TorchOptions(precision="bf16"))
-        variants.append(("+ BN fused + channels_last + bf16 autocast", lambda: bf16(batch)))
-    try:
-        onnx = OnnxBackend.from_network(network, detector.input_size, detector.device)
-        variants.append(("onnxruntime", lambda: onnx(batch)))
-    except BackendUnavailableError as exc:
-        LOG.warning("ablation without onnxruntime: %s", exc)
-    threads = torch.get_num_threads()
-    rows = []
-    for label, call in variants:
-        timing = time_call(call, runs, warmup)
-        rows.append({"variant": label, "threads": threads, **timing.as_dict(),
-                     "max_abs_diff": float(np.abs(call() - reference).max())})
-    if threads > 1:
-        torch.set_num_threads(1)
-        try:
-            timing = time_call(lambda: default(batch), runs, warmup)
-        finally:
-            torch.set_num_threads(threads)
-        rows.append({"variant": "default, 1 thread", "threads": 1, **timing.as_dict(),
-                     "max_abs_diff": float(np.abs(default(batch) - reference).max())})
-    return rows
-
-
-def message_building(detector: Detector, image: np.ndarray, runs: int, warmup: int) -> Timing | str:
-    """PointCloud2 and MarkerArray of one detection, as the node and replay build them."""
-    try:
-        from std_msgs.msg import Header
-
-        from labcl_ros.ros.messages import junction_cloud, slot_markers
-    except ImportError as exc:
-        return f"not measured: ROS messages cannot be imported ({exc})"
-    detection = detector.detect(image)
-    header = Header(frame_id="base_link")
-
-    def build() -> None:
-        junction_cloud(detection, detector.config, header)
-        slot_markers(detection, detector.config, header)
-
-    return time_call(build, runs, warmup)
-
-
-NODE_NAMESPACE = "/labcl_bench"
-NODE_START_TIMEOUT_S = 120.0
-NODE_ANSWER_TIMEOUT_S = 60.0  # per frame, on a busy machine; each wait ends with the answer
-
-
-def node_available() -> bool:
-    return importlib.util.find_spec("labcl_ros.tools.node") is not None
-
-
-def node_backend_parameter() -> bool:
-    from labcl_ros.ros.parameters import PARAMETERS_BY_NAME
-
-    return "backend" in PARAMETERS_BY_NAME
-
-
-def node_latency(choice: ModelChoice, image: np.ndarray, encoding: str, backend: str, runs: int, warmup: int,
-                 rate_hz: float, threads: int, profile: Path | None = None,
-                 export_cache: Path | None = None) -> dict[str, Any]:
-    """End to end through the real `labcl_node` in its own process: a frame published
-    (reliable, over DDS on this host) to its junctions and slots received back.
-
-    Closed loop first (the next frame goes out when the last one is answered: pure latency),
-    then open loop at `rate_hz` (camera-like: how many frames are answered, and how late).
-    Topics live under /labcl_bench, so a live node in the same ROS domain is never fed. Both
-    processes get the Fast DDS `profile` (the launch file's large shared-memory one by default),
-    this one only when it starts its first participant here: Fast DDS reads it once per process.
-    `export_cache` replaces the node's ONNX export cache folder."""
-    if not node_available():
-        raise BenchError("--node is not available: the perception node (labcl_ros.tools.node) is not in this "
-                         "installation")
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import Image, PointCloud2
-    from visualization_msgs.msg import MarkerArray
-
-    from labcl_ros.ros.spinning import BackgroundSpin
-
-    topics = {name: f"{NODE_NAMESPACE}/{name}" for name in ("image", "junctions", "slots", "diagnostics")}
-    transport = profile_environment(profile)
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads), **transport)
-    if export_cache is not None:
-        env[CACHE_DIR_ENV] = str(export_cache)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    command = [sys.executable, "-m", "labcl_ros.tools.node", "--ros-args", "-p", f"model_path:={choice.checkpoint}",
-               "-p", "device:=cpu", "-r", f"image:={topics['image']}", "-r", f"junctions:={topics['junctions']}",
-               "-r", f"slots:={topics['slots']}", "-r", f"/diagnostics:={topics['diagnostics']}",
-               # As this publisher: following it would resubscribe once, losing a frame if mid-run.
-               "-p", "qos_reliability:=reliable"]
-    if node_backend_parameter():
-        command += ["-p", f"backend:={backend}"]
-    elif backend != "torch":
-        LOG.warning("labcl_node has no 'backend' parameter: it runs the torch backend")
-        backend = "torch"
-    context = rclpy.Context()
-    saved = {name: os.environ.get(name) for name in transport}
-    os.environ.update(transport)
-    try:
-        rclpy.init(context=context)
-        node = rclpy.create_node("labcl_bench", context=context)
-    finally:  # this process's environment is the caller's again (the node has its own)
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
-    answered: dict[int, list[float]] = {}
-    lock = threading.Condition()
-
-    def on_output(message: PointCloud2 | MarkerArray) -> None:
-        stamp = message.header.stamp if isinstance(message, PointCloud2) else message.markers[0].header.stamp
-        with lock:
-            answered.setdefault(stamp.sec, []).append(time.perf_counter())
-            lock.notify_all()
-
-    qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
-    publisher = node.create_publisher(Image, topics["image"], QoSProfile(depth=1,
-                                                                         reliability=ReliabilityPolicy.RELIABLE))
-    node.create_subscription(PointCloud2, topics["junctions"], on_output, qos)
-    node.create_subscription(MarkerArray, topics["slots"], on_output, qos)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    spinner = BackgroundSpin(executor).start()
-    raw = RawImage.from_bgr(image, encoding)
-    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    sent: dict[int, float] = {}
-
-    def publish(index: int) -> None:
-        message = Image(height=raw.height, width=raw.width, encoding=raw.encoding, step=raw.step, data=raw.data)
-        message.header.stamp.sec = index
-        sent[index] = time.perf_counter()
-        publisher.publish(message)
-
-    def complete(index: int) -> bool:
-        return len(answered.get(index, ())) >= 2  # junctions and slots
-
-    try:
-        deadline = time.monotonic() + NODE_START_TIMEOUT_S
-        # Probe with frame 0 until the node answers: matching is only complete on both sides then.
-        while not complete(0):
-            if process.poll() is not None:
-                raise BenchError(f"labcl_node exited with {process.returncode} at start: "
-                                 f"{(process.stderr.read() or '').strip()[-500:]}")
-            if time.monotonic() > deadline:
-                raise BenchError(f"labcl_node did not answer on {topics['junctions']} within {NODE_START_TIMEOUT_S} s")
-            if publisher.get_subscription_count() > 0:
-                publish(0)
-            with lock:
-                lock.wait_for(lambda: complete(0), 1.0)
-        closed = []
-        for index in range(1, warmup + runs + 1):
-            publish(index)
-            with lock:
-                if not lock.wait_for(lambda index=index: complete(index), NODE_ANSWER_TIMEOUT_S):
-                    raise BenchError(f"labcl_node did not answer frame {index} within {NODE_ANSWER_TIMEOUT_S} s")
-            if index > warmup:
-                closed.append(max(answered[index]) - sent[index])
-        first = warmup + runs + 1
-        period = 1.0 / rate_hz
-        start = time.perf_counter()
-        for k in range(runs):
-            index = first + k
-            time.sleep(max(0.0, start + k * period - time.perf_counter()))
-            publish(index)
-        with lock:
-            lock.wait_for(lambda: complete(first + runs - 1), NODE_ANSWER_TIMEOUT_S)
-            finished = time.perf_counter()
-            open_loop = [max(answered[i]) - sent[i] for i in range(first, first + runs) if complete(i)]
-    finally:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-        spinner.stop()
-        node.destroy_node()
-        context.try_shutdown()
-    closed_timing = Timing.of(closed)
-    result: dict[str, Any] = {
-        "closed_loop_ms": closed_timing.as_dict(),
-        "closed_loop_fps": 1e3 / closed_timing.median_ms,
-        "open_loop": {"rate_hz": rate_hz, "sent": runs, "answered": len(open_loop),
-                      "answered_per_second": len(open_loop) / (finished - start),
-                      **({"latency_ms": Timing.of(open_loop).as_dict()} if open_loop else {})},
-        "image": f"{raw.width} x {raw.height} {raw.encoding}, reliable",
-        "backend": backend,
-        "fastdds_profile": str(profile) if transport else "Fast DDS defaults",
-    }
-    return result
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -383,7 +140,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         rules = compare_rules(RULE_JUNCTION_COUNTS, config.grid_size, args.runs, args.warmup)
         slot_rules = compare_slot_rules(SLOT_RULE_COUNTS, args.runs, args.warmup)
         ablation_rows = ablation(detector, network, image, args.runs, args.warmup) if args.ablation else None
-        node = (node_latency(choice, image, args.encoding, backend, args.runs, args.warmup, args.node_rate,
+        if args.node and not node_available():
+            raise BenchError("--node is not available: the perception node (labcl_ros.tools.node) is not in this "
+                             "installation")
+        node = (node_latency(choice.checkpoint, image, args.encoding, backend, args.runs, args.warmup, args.node_rate,
                              threads, args.fastdds_profile, Path(folder) if throwaway else None)
                 if args.node else None)
     junctions = len(detector.detect(image).junctions)
@@ -435,7 +195,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run_train(args: argparse.Namespace) -> dict[str, Any]:
-    from labcl_ros.bench.training import time_training_steps
+    from labcl_ros.harness.training import time_training_steps
     from labcl_ros.training.config import load_train_config
 
     if args.threads:
@@ -624,8 +384,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--precision, --no-fuse-bn and --no-channels-last apply to the torch backend only")
     try:
         report = run_train(args) if args.train else run(args)
-    except (BenchError, ConfigError, CheckpointError, DeviceError, BackendUnavailableError, ValueError,
-            FileNotFoundError) as exc:
+    except (BenchError, NodeLatencyError, ConfigError, CheckpointError, DeviceError, BackendUnavailableError,
+            ValueError, FileNotFoundError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     report["command"] = " ".join([PROG, *(sys.argv[1:] if argv is None else argv)])

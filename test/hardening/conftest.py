@@ -1,5 +1,5 @@
 """Fixtures of the hardening tests: the colcon-installed node as `ros2 run` starts it, and the
-options the stress tool runs it with."""
+options the stress harness runs it with."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from labcl_ros.tools.stress import RunOptions
+from labcl_ros.harness.stress import RunOptions
 
 
 @pytest.fixture(scope="session")

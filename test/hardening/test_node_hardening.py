@@ -19,11 +19,11 @@ from pathlib import Path
 import pytest
 import torch
 
-from labcl_ros.tools.stress import (
+from labcl_ros.harness.node_process import NodeProcess
+from labcl_ros.harness.stress import (
     ANSWER_TIMEOUT_S,
     COMPRESSED_KINDS,
     RAW_KINDS,
-    NodeProcess,
     RunOptions,
     accounted,
     counter_change,

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from labcl_ros.bench.reference_augment import photometric_reference
+from labcl_ros.harness.reference_augment import photometric_reference
 from labcl_ros.structures import Junctions
 from labcl_ros.training.augment import photometric, random_view
 from labcl_ros.training.config import AugmentConfig

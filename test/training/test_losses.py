@@ -8,7 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from labcl_ros.bench.reference_losses import balanced_contrastive_reference
+from labcl_ros.harness.reference_losses import balanced_contrastive_reference
 from labcl_ros.training.losses import balanced_contrastive, logit_compensated_ce, regression_loss
 
 TAU = 0.1

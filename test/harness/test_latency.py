@@ -1,10 +1,10 @@
-"""labcl_ros.ros.latency: the added-latency measurement runs end to end over DDS (few frames)."""
+"""labcl_ros.harness.latency: the added-latency measurement runs end to end over DDS (few frames)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from labcl_ros.ros.latency import format_report, measure_added_latency
+from labcl_ros.harness.latency import format_report, measure_added_latency
 
 
 def test_measure_added_latency_reports_every_figure(tiny_checkpoint: Path) -> None:

@@ -22,9 +22,9 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from labcl_ros.bench.reference_augment import photometric_reference
-from labcl_ros.bench.reference_losses import balanced_contrastive_reference
 from labcl_ros.data.synth.generate import generate_dataset
+from labcl_ros.harness.reference_augment import photometric_reference
+from labcl_ros.harness.reference_losses import balanced_contrastive_reference
 from labcl_ros.training.allocator import keep_freed_memory
 from labcl_ros.training.config import TrainConfig
 from labcl_ros.training.trainer import Trainer

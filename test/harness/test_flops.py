@@ -6,7 +6,7 @@ import pytest
 import torch
 from torch import nn
 
-from labcl_ros.bench.flops import count_cost, layer_macs
+from labcl_ros.harness.flops import count_cost, layer_macs
 from labcl_ros.model.network import TRAINING_ONLY_PREFIXES, InferenceNet, LaBCLNet
 
 

@@ -6,9 +6,10 @@ import json
 
 import pytest
 
+from labcl_ros.harness.node_latency import node_available
 from labcl_ros.tools import bench
 
-pytestmark = pytest.mark.skipif(not bench.node_available(), reason="labcl_ros.tools.node is not in this checkout")
+pytestmark = pytest.mark.skipif(not node_available(), reason="labcl_ros.tools.node is not in this checkout")
 
 
 def test_node_round_trip_is_measured(tiny_checkpoint, tmp_path, capsys):

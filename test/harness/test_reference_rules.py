@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from labcl_ros.bench.reference_rules import decode_junctions_reference, infer_slots_reference
-from labcl_ros.bench.stages import prediction_map, slot_row_junctions
 from labcl_ros.config import DecodeConfig, SlotConfig
 from labcl_ros.decoding import decode_junctions
+from labcl_ros.harness.reference_rules import decode_junctions_reference, infer_slots_reference
+from labcl_ros.harness.stages import prediction_map, slot_row_junctions
 from labcl_ros.slots.rules import infer_slots, infer_slots_scalar, infer_slots_vectorised
 from labcl_ros.structures import SHAPE_L, SHAPE_UNKNOWN, Junctions
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from labcl_ros.bench.hardware import matmul_rate, peak_resident_mb
 from labcl_ros.cpu_features import cpu_flags, cpu_supports_bf16
+from labcl_ros.harness.hardware import matmul_rate, peak_resident_mb
 
 
 def test_matmul_rate_reports_median_and_best():

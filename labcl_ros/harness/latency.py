@@ -1,7 +1,7 @@
 """What the node adds to `Detector.detect`: decoding the image message, building and publishing
 PointCloud2 and MarkerArray (and the debug image), and the hand-over to the worker thread.
 
-  python -m labcl_ros.ros.latency [--model PATH] [--frames 100] [--size 600] [--debug-image]
+  python -m labcl_ros.harness.latency [--model PATH] [--frames 100] [--size 600] [--debug-image]
 
 Runs a `LabclNode` in this process under the namespace /labcl_latency (so no live node is fed)
 and a camera stand-in that publishes bgr8 frames over DDS, one at a time, each when the previous
@@ -158,7 +158,7 @@ def format_report(report: dict[str, Any], model: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m labcl_ros.ros.latency", description=__doc__.splitlines()[0],
+    parser = argparse.ArgumentParser(prog="python -m labcl_ros.harness.latency", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="\n".join(__doc__.splitlines()[2:]))
     parser.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labcl_ros.bench.stages import (
+from labcl_ros.detector import Detector
+from labcl_ros.harness.stages import (
     RawImage,
     Timing,
     batch_throughput,
@@ -14,7 +15,6 @@ from labcl_ros.bench.stages import (
     detector_stages,
     time_call,
 )
-from labcl_ros.detector import Detector
 from labcl_ros.slots.rules import SCALAR_UP_TO, slot_path
 
 

@@ -1,4 +1,5 @@
-"""Latency of each stage of detection, and decoding and the slot rules against the per-pair reference.
+"""Latency of each stage of detection (and of building its ROS messages), and decoding and the slot
+rules against the per-pair reference.
 
 Each stage is timed on its own over many runs after a warm-up and summarised by its median and
 95th percentile; stages run back to back in one process, so a busy machine shows up as a long
@@ -16,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from labcl_ros.bench.reference_rules import decode_junctions_reference, infer_slots_reference
 from labcl_ros.config import DecodeConfig, DetectorConfig, SlotConfig
 from labcl_ros.decoding import decode_junctions
 from labcl_ros.detector import Detector
+from labcl_ros.harness.reference_rules import decode_junctions_reference, infer_slots_reference
 from labcl_ros.imaging import decode_raw, encode_raw
 from labcl_ros.model.network import PRED_COS, PRED_SCORE, PRED_SHAPE, PRED_SIN, PRED_X, PRED_Y
 from labcl_ros.slots import infer_slots
@@ -108,6 +109,24 @@ def batch_throughput(detector: Detector, image: np.ndarray, batch_sizes: Sequenc
         timing = time_call(lambda images=images: detector.detect_batch(images), runs, warmup)
         fps[size] = size / (timing.median_ms / 1e3)
     return fps
+
+
+def message_building(detector: Detector, image: np.ndarray, runs: int, warmup: int) -> Timing | str:
+    """PointCloud2 and MarkerArray of one detection, as the node and replay build them."""
+    try:
+        from std_msgs.msg import Header
+
+        from labcl_ros.ros.messages import junction_cloud, slot_markers
+    except ImportError as exc:
+        return f"not measured: ROS messages cannot be imported ({exc})"
+    detection = detector.detect(image)
+    header = Header(frame_id="base_link")
+
+    def build() -> None:
+        junction_cloud(detection, detector.config, header)
+        slot_markers(detection, detector.config, header)
+
+    return time_call(build, runs, warmup)
 
 
 def slot_row_junctions(count: int, rng: np.random.Generator) -> Junctions:
