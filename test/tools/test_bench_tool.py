@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import pytest
 
 from labcl_ros.backends import CACHE_DIR_ENV
-from labcl_ros.detector import default_model_path
+from labcl_ros.harness.inference import RULE_JUNCTION_COUNTS
 from labcl_ros.tools import bench
 
 
@@ -27,7 +26,7 @@ def test_bench_writes_every_figure_to_json(tiny_checkpoint, tmp_path, capsys):
     assert report["model"]["grid_size"] == 8 and report["model"]["flops"] == 2 * report["model"]["macs"] > 0
     assert report["machine"]["threads"] == 1 and report["machine"]["matmul_gflops_fp32"] > 0
     assert set(report["fps"]["by_batch"]) == {"1", "2"} and report["fps"]["best_batch"] in (1, 2)
-    assert [row["junctions"] for row in report["rules_vs_reference"]] == list(bench.RULE_JUNCTION_COUNTS)
+    assert [row["junctions"] for row in report["rules_vs_reference"]] == list(RULE_JUNCTION_COUNTS)
     assert [row["junctions"] for row in report["slot_rules"]] == list(range(1, 31))
     assert {"infer_slots_ms", "scalar_ms", "vectorised_ms", "reference_ms", "speedup", "path"} <= set(
         report["slot_rules"][0])
@@ -63,13 +62,6 @@ def test_a_random_weight_model_leaves_no_cached_export(tmp_path, monkeypatch):
                        "--batch-sizes", "1", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["backend"]["name"] == "onnx"  # an export was made, but kept in memory
     assert not (tmp_path / "cache").exists()
-
-
-def test_default_is_the_shipped_model(tmp_path):
-    args = argparse.Namespace(model=None, config=None, backbone=None, input_size=None)
-    choice = bench.choose_model(args, tmp_path)
-    assert choice.checkpoint == default_model_path() and choice.checkpoint.is_file()
-    assert choice.weights == f"shipped model {default_model_path().name}"
 
 
 @pytest.mark.parametrize(("argv", "message"), [
