@@ -28,6 +28,10 @@ with a row per drive and an overall row.
 --pseudo-directions runs no model: it reads junction directions from the paint as training does
 for PSDet strips (labcl_ros.data.pseudo_labels) and scores them against the labels of --data
 (error per category), or counts how many --psdet junctions get one (per drive).
+
+The runs live in labcl_ros.evaluation.runs and labcl_ros.evaluation.prediction_files; this
+command maps its arguments to them, prints the report, writes summary.json and pr_curve.png, and
+exits 2 with one message on bad input.
 """
 
 from __future__ import annotations
@@ -35,52 +39,23 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
-
-import numpy as np
 
 from labcl_ros.config import BACKENDS, ConfigError, DetectorConfig, from_dict, load_yaml
-from labcl_ros.data.dataset import (
-    ImageError,
-    SampleIndex,
-    find_samples,
-    load_samples,
-    read_image,
-    split_dir,
-    summarise_skipped,
-)
-from labcl_ros.data.labels import PS2_IMAGE_SIZE, LabelError, prediction_dict, read_label, read_prediction, write_json
-from labcl_ros.data.psdet import (
-    DEFAULT_VAL_DRIVES,
-    StripSample,
-    find_strips,
-    from_canvas,
-    load_strips,
-    split_by_drive,
-    spread_per_drive,
-    to_canvas,
-)
-from labcl_ros.data.pseudo_labels import paint_directions, side_normal
+from labcl_ros.data.dataset import summarise_skipped
+from labcl_ros.data.labels import write_json
+from labcl_ros.data.psdet import DEFAULT_VAL_DRIVES
 from labcl_ros.evaluation.errors import JunctionErrors, format_errors
 from labcl_ros.evaluation.matching import EvalConfig
-from labcl_ros.evaluation.metrics import ImageResult, evaluate_image, summarise, summarise_by_category
+from labcl_ros.evaluation.metrics import ImageResult, summarise, summarise_by_category
 from labcl_ros.evaluation.positions import (
-    PositionConfig,
-    PositionResult,
     format_positions,
-    match_positions,
     position_summary_dict,
     summarise_positions,
     summarise_positions_by_group,
 )
-from labcl_ros.evaluation.pseudo_labels import (
-    DirectionLabelScore,
-    format_direction_scores,
-    labelled_directions,
-    matched_against_pseudo_labels,
-)
+from labcl_ros.evaluation.prediction_files import score_prediction_files
+from labcl_ros.evaluation.pseudo_labels import format_direction_scores
 from labcl_ros.evaluation.report import (
     KINDS,
     format_categories,
@@ -90,16 +65,19 @@ from labcl_ros.evaluation.report import (
     summary_dict,
     sweep_row,
 )
-from labcl_ros.structures import Slots
-
-if TYPE_CHECKING:
-    from labcl_ros.detector import Detection, Detector
+from labcl_ros.evaluation.runs import (
+    DetectorOptions,
+    EvalError,
+    ShippedModelError,
+    detect_and_score,
+    detect_and_score_strips,
+    pseudo_direction_coverage,
+    pseudo_directions_against_labels,
+    sample_index,
+    select_strips,
+)
 
 PROG = "labcl_eval"
-
-
-class EvalError(RuntimeError):
-    """A problem with the command's input that ends the run with one message."""
 
 
 def load_detector_params(path: str | Path) -> DetectorConfig:
@@ -223,14 +201,23 @@ def main(argv: list[str] | None = None) -> int:
         if args.psdet is not None:
             _psdet_detect_and_score(args, detector_config, config, source)
             return 0
+        params = str(args.params) if args.params else None
         if args.data is not None:
-            results, skipped, sources = _detect_and_score(args, detector_config, config)
+            run = detect_and_score(sample_index(args.data, args.split, args.max_images), _detector_options(args),
+                                   detector_config, config, args.out / "predictions")
+            results, skipped = run.results, run.skipped
+            sources = {"mode": "detect", "checkpoint": str(run.model.checkpoint), "data": str(args.data),
+                       "split": args.split, "params": params, "device": run.model.device,
+                       "backend": run.model.backend}
         else:
-            results, skipped, sources = _score_predictions(args, config)
+            results, skipped = score_prediction_files(args.gt, args.pred, args.split, config, args.max_images)
+            sources = {"mode": "score", "gt": str(args.gt), "pred": str(args.pred), "split": args.split,
+                       "params": params}
         sources["threshold_source"] = source
         _report(args, config, results, skipped, sources)
     except (EvalError, ConfigError, FileNotFoundError, OSError) as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        hint = " (this is the shipped model; pass --checkpoint PATH)" if isinstance(exc, ShippedModelError) else ""
+        print(f"{PROG}: error: {exc}{hint}", file=sys.stderr)
         return 2
     return 0
 
@@ -249,172 +236,48 @@ def operating_threshold(args: argparse.Namespace, detector_config: DetectorConfi
     return detector_config.decode.score_threshold, "decode.score_threshold of the default detector config"
 
 
-def _chunks(items: Sequence, size: int) -> Iterator[Sequence]:
-    for start in range(0, len(items), size):
-        yield items[start:start + size]
-
-
-def _index(root: Path, split: str, max_images: int | None) -> SampleIndex:
-    index = find_samples(root, split)
-    if max_images is not None:
-        index.samples = index.samples[:max_images]
-    if not index.samples:
-        raise EvalError(f"{split_dir(root, split)}: no images with labels found")
-    return index
-
-
-def _make_detector(args: argparse.Namespace, detector_config: DetectorConfig,
-                   config: EvalConfig) -> tuple[Detector, DetectorConfig, Path]:
-    """The Detector decoding down to the sweep floor, that config, and the checkpoint's path."""
-    # Imported here so that scoring prediction files never loads torch.
-    from labcl_ros.detector import Detector, default_model_path
-    from labcl_ros.model.checkpoint import CheckpointError
-
-    checkpoint = args.checkpoint or default_model_path()
-    sweep_config = dataclasses.replace(
-        detector_config, decode=dataclasses.replace(detector_config.decode, score_threshold=config.sweep_floor))
-    try:
-        detector = Detector(checkpoint, sweep_config, device=args.device, backend=args.backend)
-    except CheckpointError as exc:
-        hint = "" if args.checkpoint else " (this is the shipped model; pass --checkpoint PATH)"
-        raise EvalError(f"{exc}{hint}") from exc
-    except ValueError as exc:  # a bad --device
-        raise EvalError(str(exc)) from exc
-    return detector, sweep_config, checkpoint
-
-
-def _detect_and_score(args: argparse.Namespace, detector_config: DetectorConfig,
-                      config: EvalConfig) -> tuple[list[ImageResult], list[str], dict]:
-    from tqdm import tqdm
-
-    index = _index(args.data, args.split, args.max_images)
-    detector, sweep_config, checkpoint = _make_detector(args, detector_config, config)
-    predictions_dir = args.out / "predictions"
-    predictions_dir.mkdir(parents=True, exist_ok=True)
-    skipped = list(index.skipped)
-    results: list[ImageResult] = []
-    with tqdm(total=len(index.samples), desc="detect", unit="img", disable=None, file=sys.stderr) as progress:
-        for batch in _chunks(index.samples, args.batch_size):
-            loaded, bad = load_samples(list(batch))
-            skipped.extend(bad)
-            detections = detector.detect_batch([image for _, image, _ in loaded])
-            for (sample, _, truth), detection in zip(loaded, detections):
-                stem = sample.image_path.stem
-                slots = _scored_slots(detection, config.score_threshold, sweep_config)
-                write_json(predictions_dir / f"{stem}.json",
-                           prediction_dict(detection.junctions, slots, detection.image_size))
-                results.append(evaluate_image(stem, detection.junctions, slots.pairs, slots.score, truth, config,
-                                              sample.category))
-            progress.update(len(batch))
-    sources = {"mode": "detect", "checkpoint": str(checkpoint), "data": str(args.data), "split": args.split,
-               "params": str(args.params) if args.params else None, "device": str(detector.device),
-               "backend": detector.backend.name}
-    return results, skipped, sources
-
-
-def _psdet_selection(root: Path, drives: list[str] | None, max_per_drive: int | None
-                     ) -> tuple[list[StripSample], list[str], list[str]]:
-    """The strips to score (per drive, N spread evenly when capped), the skipped files, the drives."""
-    index = find_strips(root)
-    if not index.samples:
-        raise EvalError(f"{root}: no labelled PSDet strips found ({len(index.skipped)} files skipped)")
-    known = sorted({s.drive for s in index.samples})
-    if drives is None:
-        wanted = list(DEFAULT_VAL_DRIVES)
-    elif drives == ["all"]:
-        wanted = known
-    else:
-        wanted = list(drives)
-    try:
-        _, selected = split_by_drive(index.samples, wanted)
-    except ValueError as exc:
-        raise EvalError(str(exc)) from exc
-    chosen = spread_per_drive(selected, max_per_drive)
-    return chosen, list(index.skipped), sorted(set(wanted))
+def _detector_options(args: argparse.Namespace) -> DetectorOptions:
+    return DetectorOptions(checkpoint=args.checkpoint, device=args.device, backend=args.backend,
+                           batch_size=args.batch_size)
 
 
 def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorConfig, config: EvalConfig,
                             threshold_source: str) -> None:
-    from tqdm import tqdm
-
-    samples, skipped, drives = _psdet_selection(args.psdet, args.drives, args.max_per_drive)
-    position_config = PositionConfig(boundary=detector_config.decode.boundary)
-    position_config.validate()
-    detector, _, checkpoint = _make_detector(args, detector_config, config)
-    results: list[PositionResult] = []
-    directions: dict[str, DirectionLabelScore] = {}
-    with tqdm(total=len(samples), desc="detect", unit="strip", disable=None, file=sys.stderr) as progress:
-        for batch in _chunks(samples, args.batch_size):
-            loaded, bad = load_strips(list(batch))
-            skipped.extend(bad)
-            placed = [to_canvas(image, points, sample.side)[0] for sample, image, points in loaded]
-            for (sample, image, points), detection in zip(loaded, detector.detect_batch(placed)):
-                u, v = from_canvas(detection.junctions.x, detection.junctions.y, sample.side)
-                result = match_positions(np.stack([u, v], axis=1), detection.junctions.score, points,
-                                         position_config, f"{sample.drive}/{sample.image_path.stem}", sample.drive)
-                results.append(result)
-                predicted, pseudo = matched_against_pseudo_labels(
-                    result, v, detection.junctions.direction, points[:, 1],
-                    paint_directions(image, points, side_normal(sample.side)), position_config,
-                    config.score_threshold)
-                for group in ("all", sample.drive):
-                    directions.setdefault(group, DirectionLabelScore(group)).add(pseudo, predicted)
-            progress.update(len(batch))
-    if not results:
-        raise EvalError(f"no strip could be scored ({len(skipped)} files skipped)")
-    overall = summarise_positions(results, config.score_threshold)
-    by_drive = summarise_positions_by_group(results, config.score_threshold)
-    print(format_positions(overall, by_drive, position_config))
-    direction_rows = [directions.pop("all")] + [directions[name] for name in sorted(directions)]
+    selection = select_strips(args.psdet, args.drives, args.max_per_drive)
+    run = detect_and_score_strips(selection, _detector_options(args), detector_config, config)
+    overall = summarise_positions(run.results, config.score_threshold)
+    by_drive = summarise_positions_by_group(run.results, config.score_threshold)
+    print(format_positions(overall, by_drive, run.position_config))
     print("directions of the matched junctions against the directions read from the paint (pseudo-labels, "
           "not labels; labelled: the share the paint gave one)")
-    print(format_direction_scores(direction_rows))
-    sweep = [sweep_row(t, {"positions": summarise_positions(results, t).junctions.operating})
+    print(format_direction_scores(run.directions))
+    sweep = [sweep_row(t, {"positions": summarise_positions(run.results, t).junctions.operating})
              for t in args.sweep or []]
     if sweep:
         print(format_sweep(sweep))
-    _print_skipped(skipped, args.out)
+    _print_skipped(run.skipped, args.out)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-        summary = {"mode": "psdet", "checkpoint": str(checkpoint), "psdet": str(args.psdet), "drives": drives,
-                   "max_per_drive": args.max_per_drive, "params": str(args.params) if args.params else None,
-                   "device": str(detector.device), "backend": detector.backend.name,
+        summary = {"mode": "psdet", "checkpoint": str(run.model.checkpoint), "psdet": str(args.psdet),
+                   "drives": selection.drives, "max_per_drive": args.max_per_drive,
+                   "params": str(args.params) if args.params else None,
+                   "device": run.model.device, "backend": run.model.backend,
                    "threshold": config.score_threshold,
                    "threshold_source": threshold_source, "sweep_floor": config.sweep_floor,
-                   **position_summary_dict(overall, by_drive, position_config),
-                   "directions_against_pseudo_labels": [row.as_dict() for row in direction_rows],
-                   "sweep": sweep, "skipped": skipped}
+                   **position_summary_dict(overall, by_drive, run.position_config),
+                   "directions_against_pseudo_labels": [row.as_dict() for row in run.directions],
+                   "sweep": sweep, "skipped": run.skipped}
         write_json(args.out / "summary.json", summary)
         print(f"wrote {args.out / 'summary.json'}")
 
 
 def _check_pseudo_directions(args: argparse.Namespace) -> None:
-    skipped: list[str]
     if args.data is not None:
-        index = _index(args.data, args.split, args.max_images)
-        skipped, groups = list(index.skipped), {}
-        for sample in index.samples:
-            loaded, bad = load_samples([sample])
-            skipped += bad
-            for _, image, truth in loaded:
-                directions = labelled_directions(image, truth.junctions)
-                for group in ("all", sample.category):
-                    groups.setdefault(group, DirectionLabelScore(group)).add(directions, truth.junctions.direction)
+        rows, skipped = pseudo_directions_against_labels(sample_index(args.data, args.split, args.max_images))
         title = f"direction pseudo-labels against the labels of {args.data} ({args.split})"
     else:
-        samples, skipped, _ = _psdet_selection(args.psdet, args.drives, args.max_per_drive)
-        groups = {}
-        for sample in samples:
-            loaded, bad = load_strips([sample])
-            skipped += bad
-            for _, image, points in loaded:
-                directions = paint_directions(image, points, side_normal(sample.side))
-                for group in ("all", sample.drive):
-                    groups.setdefault(group, DirectionLabelScore(group)).add(directions)
+        rows, skipped = pseudo_direction_coverage(select_strips(args.psdet, args.drives, args.max_per_drive))
         title = f"direction pseudo-labels on the PSDet strips of {args.psdet} (no direction labels: coverage only)"
-    if not groups:
-        raise EvalError(f"no image could be read ({len(skipped)} files skipped)")
-    rows = [groups.pop("all")] + [groups[name] for name in sorted(groups) if name]
     print(title)
     print(format_direction_scores(rows))
     _print_skipped(skipped, args.out)
@@ -431,67 +294,6 @@ def _print_skipped(skipped: list[str], out: Path | None) -> None:
         print(f"skipped {line}")
     where = f" (each listed in {out / 'summary.json'})" if skipped and out is not None else ""
     print(f"skipped {len(skipped)} files{where}")
-
-
-def _scored_slots(detection: Detection, threshold: float, config: DetectorConfig) -> Slots:
-    """The node's slots at the operating threshold (indices into all decoded junctions), then the
-    floor's slots scoring below it, for the lower part of the curve."""
-    from labcl_ros.detector import above_threshold  # torch only where detection runs
-
-    keep = np.nonzero(detection.junctions.score >= threshold)[0]
-    node = above_threshold(detection, threshold, config).slots
-    low = detection.slots.score < threshold
-    return Slots(a=np.concatenate([keep[node.a], detection.slots.a[low]]),
-                 b=np.concatenate([keep[node.b], detection.slots.b[low]]),
-                 score=np.concatenate([node.score, detection.slots.score[low]]),
-                 kind=np.concatenate([node.kind, detection.slots.kind[low]]),
-                 polygon=np.concatenate([node.polygon, detection.slots.polygon[low]]))
-
-
-def _label_files(root: Path, split: str) -> tuple[dict[str, Path], dict[str, str | None], dict[str, Path]]:
-    """Label JSONs by stem, their categories, and the image beside each label where there is one."""
-    folder = split_dir(root, split)
-    if not folder.is_dir():
-        raise EvalError(f"{folder}: label folder not found")
-    labels = {p.stem: p for p in sorted(folder.glob("*.json"))}
-    index = find_samples(root, split)
-    categories = {s.image_path.stem: s.category for s in index.samples}
-    images = {s.image_path.stem: s.image_path for s in index.samples}
-    return labels, categories, images
-
-
-def _score_predictions(args: argparse.Namespace, config: EvalConfig) -> tuple[list[ImageResult], list[str], dict]:
-    if not args.pred.is_dir():
-        raise EvalError(f"{args.pred}: prediction folder not found")
-    labels, categories, images = _label_files(args.gt, args.split)
-    if args.max_images is not None:
-        labels = dict(list(labels.items())[:args.max_images])
-    if not labels:
-        raise EvalError(f"{split_dir(args.gt, args.split)}: no label files found")
-    predictions = {p.stem: p for p in args.pred.glob("*.json")}
-    skipped = [f"{predictions[stem]}: no label {stem}.json in {args.gt}"
-               for stem in sorted(predictions.keys() - labels.keys())]
-    skipped += [f"{path}: no prediction {stem}.json in {args.pred}"
-                for stem, path in labels.items() if stem not in predictions]
-    results = []
-    for stem, label_path in labels.items():
-        if stem not in predictions:
-            continue
-        try:
-            # Normalise with the image's own size when it is there, as detection does.
-            size = (PS2_IMAGE_SIZE, PS2_IMAGE_SIZE)
-            if stem in images:
-                height, width = read_image(images[stem]).shape[:2]
-                size = (width, height)
-            truth = read_label(label_path, size)
-            junctions, pairs, slot_scores = read_prediction(predictions[stem], size)
-        except (LabelError, ImageError) as exc:
-            skipped.append(str(exc))
-            continue
-        results.append(evaluate_image(stem, junctions, pairs, slot_scores, truth, config, categories.get(stem)))
-    sources = {"mode": "score", "gt": str(args.gt), "pred": str(args.pred), "split": args.split,
-               "params": str(args.params) if args.params else None}
-    return results, skipped, sources
 
 
 def _report(args: argparse.Namespace, config: EvalConfig, results: list[ImageResult], skipped: list[str],
@@ -520,7 +322,6 @@ def _report(args: argparse.Namespace, config: EvalConfig, results: list[ImageRes
                     "junction_errors": dataclasses.asdict(errors), "sweep": sweep})
         pr_figure(overall).savefig(args.out / "pr_curve.png")
         print(f"wrote {args.out / 'summary.json'} and {args.out / 'pr_curve.png'}")
-
 
 if __name__ == "__main__":
     raise SystemExit(main())
