@@ -10,16 +10,12 @@ import torch
 from labcl_ros.config import DetectorConfig
 from labcl_ros.data.psdet import from_canvas
 from labcl_ros.decoding import decode_junctions
+from labcl_ros.detector import image_slots
 from labcl_ros.evaluation import EvalConfig, PositionConfig, evaluate_image, match_positions, summarise
 from labcl_ros.evaluation.positions import summarise_positions
+from labcl_ros.evaluation.report import f1_score
 from labcl_ros.model.network import LaBCLNet
-from labcl_ros.slots import infer_slots
 from labcl_ros.training.data import LoadedSample
-
-
-def _f1(precision: float | None, recall: float | None) -> float:
-    p, r = precision or 0.0, recall or 0.0
-    return 2 * p * r / (p + r) if p + r > 0 else 0.0
 
 
 @torch.no_grad()
@@ -33,9 +29,7 @@ def validate(model: LaBCLNet, samples: list[LoadedSample], device: torch.device,
     results = []
     for item, prediction in zip(samples, _predict(model, samples, device, batch_size)):
         junctions = decode_junctions(prediction, detector_config.decode)
-        width, height = item.image_size
-        metres_per_unit = detector_config.geometry.metres_per_pixel * (width + height) / 2.0
-        slots = infer_slots(junctions, detector_config.slots, metres_per_unit)
+        slots = image_slots(junctions, item.image_size, detector_config)
         results.append(evaluate_image(item.sample.image_path.name, junctions, slots.pairs, slots.score,
                                       item.truth, eval_config, item.sample.category))
     summary = summarise(results, eval_config.score_threshold)
@@ -44,7 +38,7 @@ def validate(model: LaBCLNet, samples: list[LoadedSample], device: torch.device,
         point = kind.operating
         metrics[f"{name}_precision"] = point.precision
         metrics[f"{name}_recall"] = point.recall
-        metrics[f"{name}_f1"] = _f1(point.precision, point.recall)
+        metrics[f"{name}_f1"] = f1_score(point) or 0.0  # undefined counts as 0 for the best epoch
         metrics[f"{name}_labels"] = kind.num_labels
     return metrics
 
@@ -66,7 +60,7 @@ def validate_strips(model: LaBCLNet, samples: list[LoadedSample], device: torch.
                                        item.sample.image_path.name, item.sample.drive))
     point = summarise_positions(results, detector_config.decode.score_threshold).junctions.operating
     return {"strip_images": len(results), "strip_precision": point.precision, "strip_recall": point.recall,
-            "strip_f1": _f1(point.precision, point.recall)}
+            "strip_f1": f1_score(point) or 0.0}
 
 
 def _predict(model: LaBCLNet, samples: list[LoadedSample], device: torch.device, batch_size: int
