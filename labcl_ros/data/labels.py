@@ -70,9 +70,11 @@ def parse_label(data: object, image_size: tuple[int, int] = (PS2_IMAGE_SIZE, PS2
         shape=shape.astype(np.int64),
         score=np.ones(len(marks)),
     )
-    pairs = slots[:, :2].astype(np.int64) - 1
-    if len(pairs) and (pairs.min() < 0 or pairs.max() >= len(marks) or np.any(pairs[:, 0] == pairs[:, 1])):
+    ends = slots[:, :2]
+    # Checked as floats: a huge number would overflow the integer cast, and 1.5 would truncate.
+    if np.any((ends != np.round(ends)) | (ends < 1) | (ends > len(marks))) or np.any(ends[:, 0] == ends[:, 1]):
         raise LabelError(f"{path}: a slot refers to a mark that does not exist")
+    pairs = ends.astype(np.int64) - 1
     return GroundTruth(junctions, pairs.reshape(-1, 2))
 
 

@@ -83,6 +83,8 @@ def test_image_size_sets_the_normalisation() -> None:
     (json.dumps({"marks": MARKS, "slots": [[0, 1, 1, 90]]}), "refers to a mark that does not exist"),
     (json.dumps({"marks": MARKS, "slots": [[2, 2, 1, 90]]}), "refers to a mark that does not exist"),
     (json.dumps({"marks": [], "slots": [[1, 2, 1, 90]]}), "refers to a mark that does not exist"),
+    (json.dumps({"marks": MARKS, "slots": [[1.5, 2, 1, 90]]}), "refers to a mark that does not exist"),
+    (json.dumps({"marks": MARKS, "slots": [[1e300, 2, 1, 90]]}), "refers to a mark that does not exist"),
 ])
 def test_broken_files_raise_label_error_naming_the_file(tmp_path, content: str, message: str) -> None:
     path = write(tmp_path, "broken-label.json", content)
