@@ -133,7 +133,6 @@ class Session:
         self.answered = threading.Condition(self.lock)
 
 
-
 @dataclass
 class DemoRun:
     """A finished demo: a score per played frame (None: not answered) and the node's exit code."""

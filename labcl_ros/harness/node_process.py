@@ -108,9 +108,6 @@ class NodeProcess:
             tail = self.log().strip().splitlines()[-5:]
             raise NodeExitedError(f"{NODE_NAME} exited with code {code}: " + " | ".join(tail))
 
-    def rss_kb(self) -> int | None:
-        return read_rss_kb(self.pid)
-
     def log(self) -> str:
         return self.log_path.read_text(errors="replace") if self.log_path and self.log_path.exists() else ""
 

@@ -1,1 +1,2 @@
-"""Command-line tools, one module per executable, each with `main(argv) -> int`."""
+"""Command-line tools, one module per command (a console script or `python -m`), each with
+`main(argv) -> int`."""

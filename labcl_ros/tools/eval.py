@@ -1,6 +1,6 @@
 """`labcl_eval`: score parking-slot detections with the PS2.0 protocol of DMPR-PS and LaB-CL.
 
-Three modes:
+Four modes:
   labcl_eval --data DIR --checkpoint PATH --out DIR   detect with the `Detector`, then score
   labcl_eval --gt DIR --pred DIR [--out DIR]          score prediction files of any detector
   labcl_eval --psdet DIR --checkpoint PATH [--out DIR]  detect on PSDet strips, score positions only
@@ -322,6 +322,7 @@ def _report(args: argparse.Namespace, config: EvalConfig, results: list[ImageRes
                     "junction_errors": dataclasses.asdict(errors), "sweep": sweep})
         pr_figure(overall).savefig(args.out / "pr_curve.png")
         print(f"wrote {args.out / 'summary.json'} and {args.out / 'pr_curve.png'}")
+
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -13,6 +13,7 @@ from labcl_ros.harness.stages import (
     compare_rules,
     compare_slot_rules,
     detector_stages,
+    message_building,
     time_call,
 )
 from labcl_ros.slots.rules import SCALAR_UP_TO, slot_path
@@ -50,6 +51,12 @@ def test_detector_stages_and_batches(tiny_checkpoint):
     assert all(t.runs == 2 and 0 < t.min_ms <= t.median_ms <= t.p95_ms for t in stages.values())
     fps = batch_throughput(detector, image, [1, 3], runs=2, warmup=0)
     assert set(fps) == {1, 3} and all(v > 0 for v in fps.values())
+
+
+def test_message_building_times_the_nodes_messages(tiny_checkpoint):
+    detector = Detector(tiny_checkpoint, device="cpu")
+    timing = message_building(detector, np.zeros((120, 120, 3), dtype=np.uint8), runs=3, warmup=1)
+    assert isinstance(timing, Timing) and timing.runs == 3
 
 
 def test_compare_rules_reports_both_implementations():

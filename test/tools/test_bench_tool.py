@@ -1,4 +1,4 @@
-"""`labcl_bench` end to end on the tiny model, and its model choice and errors."""
+"""`labcl_bench` end to end on the tiny model, and its errors."""
 
 from __future__ import annotations
 

@@ -146,7 +146,7 @@ def test_missing_model_is_one_clear_error(tmp_path: Path, capsys: pytest.Capture
     assert not (tmp_path / "demo").exists()
 
 
-def test_help_runs_without_ros(capsys: pytest.CaptureFixture) -> None:
+def test_help_lists_the_options(capsys: pytest.CaptureFixture) -> None:
     with pytest.raises(SystemExit) as done:
         main(["--help"])
     assert done.value.code == 0

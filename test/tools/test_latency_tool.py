@@ -15,4 +15,5 @@ def test_prints_the_report(tiny_checkpoint: Path, capsys) -> None:
 
 def test_a_missing_model_is_a_clear_error(tmp_path: Path, capsys) -> None:
     assert main(["--model", str(tmp_path / "missing.pt"), "--frames", "3"]) == 1
-    assert "latency: error:" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "latency: error:" in err and "missing.pt" in err

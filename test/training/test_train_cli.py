@@ -70,11 +70,13 @@ def test_ablation_prints_the_five_rows_with_two_seeds_for_baseline_and_full(make
     assert not list(out.glob("*/*.pt"))  # nothing trained again
     # A run stopped on its way leaves the table of the runs so far, naming the rest.
     (out / "cl_hard_negatives_attraction_seed4" / "result.json").unlink()
-    monkeypatch.setattr(Trainer, "fit", lambda self: "interrupted")
+    hints: list[str | None] = []
+    monkeypatch.setattr(Trainer, "fit", lambda self: hints.append(self.continue_hint) or "interrupted")
     assert main(["--ablation", "--config", config, "--data", str(synthetic_data), "--out", str(out),
                  "--no-progress"]) == 130  # as after Ctrl-C
     partial = (out / "ablation.md").read_text()
     assert partial.count("\n| ") == 7 and "still to train: cl_hard_negatives_attraction_seed4" in partial
+    assert hints == ["the same labcl_train --ablation command (it resumes this run)"]  # not --resume
     monkeypatch.undo()
     assert main(["--ablation", "--config", config, "--data", str(synthetic_data), "--out", str(out),
                  "--no-progress", "--epochs", "2"]) == 2

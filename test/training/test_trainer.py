@@ -68,6 +68,14 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_continues_exactly(make_config, sy
         assert {k: v for k, v in a.items() if k != "seconds"} == {k: v for k, v in b.items() if k != "seconds"}
 
 
+def test_an_interrupted_run_says_how_to_resume_it(make_config, synthetic_data, tmp_path) -> None:
+    lines: list[str] = []
+    trainer = Trainer(make_config(epochs=1, batch_size=2), synthetic_data, tmp_path, progress=False, log=lines.append,
+                      step_callback=lambda _: signal.raise_signal(signal.SIGINT))
+    assert trainer.fit() == "interrupted"
+    assert lines[-1].endswith(f"continue with --resume {tmp_path / 'last.pt'}"), lines[-1]
+
+
 def test_amp_uses_bf16_only_where_the_cpu_has_it(make_config, synthetic_data, tmp_path, monkeypatch) -> None:
     """Emulated bf16 made an AVX2 CPU's step 10x slower: there amp keeps its other parts, in fp32."""
     import labcl_ros.training.trainer as trainer_module
