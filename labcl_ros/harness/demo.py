@@ -37,6 +37,7 @@ from labcl_ros.data.labels import parse_label
 from labcl_ros.data.synth import generate_dataset
 from labcl_ros.detector import default_model_path
 from labcl_ros.evaluation.matching import EvalConfig, MatchResult, match_junctions, match_slots, slot_ends
+from labcl_ros.evaluation.metrics import OperatingPoint, operating_point
 from labcl_ros.geometry import origin_pixel
 from labcl_ros.harness.node_process import NodeProcess
 from labcl_ros.imaging import decode_raw
@@ -138,6 +139,20 @@ class DemoRun:
     """A finished demo: a score per played frame (None: not answered) and the node's exit code."""
     scores: list[FrameScore | None]
     node_exit_code: int | None
+
+    @property
+    def answered(self) -> list[FrameScore]:
+        return [score for score in self.scores if score is not None]
+
+    def pooled(self, kind: str) -> OperatingPoint:
+        """Slots or junctions of the answered frames pooled under the PS2.0 protocol; every published
+        detection counts (the node published only what passed its threshold)."""
+        results = [score.slot_matches if kind == "slots" else score.junction_matches for score in self.answered]
+        return operating_point(MatchResult.pool(results), 0.0)
+
+    def latencies_ms(self) -> np.ndarray:
+        """Publish to slots received, per answered frame."""
+        return np.array([score.latency_s for score in self.answered]) * 1e3
 
 
 # Reports a frame once its fate is known: (index from 0, frames in all, stem, score or None).

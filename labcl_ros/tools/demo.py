@@ -21,9 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from labcl_ros.evaluation.matching import MatchResult
-from labcl_ros.evaluation.metrics import operating_point
-from labcl_ros.harness.demo import DemoError, FrameScore, run_demo
+from labcl_ros.harness.demo import DemoError, DemoRun, FrameScore, run_demo
 from labcl_ros.harness.node_process import NodeExitedError
 
 PROG = "labcl_demo"
@@ -71,7 +69,7 @@ def demo(frames: int, rate: float, out: Path, model: Path | None) -> int:
     run = run_demo(frames, rate, out, model, say=lambda text: print(f"{PROG}: {text}", flush=True),
                    on_frame=_print_frame)
     print(f"{PROG}: labcl_node stopped (exit code {run.node_exit_code})")
-    _summarise(run.scores, rate, out)
+    _summarise(run, rate, out)
     return 0 if run.node_exit_code == 0 else 1
 
 
@@ -88,18 +86,17 @@ def _print_frame(k: int, total: int, stem: str | None, score: FrameScore | None)
           flush=True)
 
 
-def _summarise(scores: list[FrameScore | None], rate: float, out: Path) -> None:
-    played, answered = len(scores), [s for s in scores if s is not None]
-    print(f"\n{PROG}: {played} frames played at {rate:g} Hz, {len(answered)} answered, "
-          f"{played - len(answered)} without an answer")
-    kinds = (("slots", [s.slot_matches for s in answered]), ("junctions", [s.junction_matches for s in answered]))
-    for kind, results in kinds if answered else ():
-        pooled = operating_point(MatchResult.pool(results), 0.0)  # every published detection counts
+def _summarise(run: DemoRun, rate: float, out: Path) -> None:
+    played, answered = len(run.scores), len(run.answered)
+    print(f"\n{PROG}: {played} frames played at {rate:g} Hz, {answered} answered, "
+          f"{played - answered} without an answer")
+    for kind in ("slots", "junctions") if answered else ():
+        pooled = run.pooled(kind)
         labelled = pooled.true_positives + pooled.false_negatives
         print(f"  {kind:9s} {pooled.true_positives} of {labelled} labelled found, "
               f"{pooled.true_positives + pooled.false_positives} predicted: precision {_ratio(pooled.precision)}, "
               f"recall {_ratio(pooled.recall)} (PS2.0 protocol, answered frames)")
-    latencies = np.array([s.latency_s for s in answered]) * 1e3
+    latencies = run.latencies_ms()
     if len(latencies):
         print(f"  latency   publish -> slots received: median {np.median(latencies):.1f} ms, "
               f"p95 {np.percentile(latencies, 95):.1f} ms")

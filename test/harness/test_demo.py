@@ -11,7 +11,7 @@ from labcl_ros.bag.reader import Frame
 from labcl_ros.config import DetectorConfig
 from labcl_ros.data.labels import label_dict, parse_label
 from labcl_ros.detector import Detection
-from labcl_ros.harness.demo import Answer, score_answer
+from labcl_ros.harness.demo import Answer, DemoRun, score_answer
 from labcl_ros.ros.messages import junction_cloud, slot_markers
 from labcl_ros.structures import Junctions, Slots
 
@@ -43,4 +43,12 @@ def test_scoring_recovers_labels_through_the_node_messages() -> None:
     # The same answer against a label with the slots reversed (b, a) finds no slot.
     reversed_label = dict(label, slots=[[b, a, 1, 90.0] for a, b, *_ in label["slots"]])
     frame.label = reversed_label
-    assert not score_answer(frame, answer, 10.0, config).slot_matches.true_positive.any()
+    reversed_score = score_answer(frame, answer, 10.0, config)
+    assert not reversed_score.slot_matches.true_positive.any()
+
+    # The summary pools the answered frames; an unanswered one counts in neither.
+    run = DemoRun([score, None, reversed_score], node_exit_code=0)
+    slots, junctions = run.pooled("slots"), run.pooled("junctions")
+    assert (slots.true_positives, slots.false_positives, slots.false_negatives) == (2, 2, 2)
+    assert (junctions.true_positives, junctions.false_negatives) == (8, 0)
+    assert run.latencies_ms() == pytest.approx([250.0, 250.0])
