@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from labcl_ros.data.labels import GroundTruth, LabelError, read_label
+from labcl_ros.geometry import direction_to_pixels
 from labcl_ros.structures import SHAPE_UNKNOWN, Junctions
 
 LOG = logging.getLogger(__name__)
@@ -137,27 +138,32 @@ def load_samples(samples: Sequence[Sample]) -> tuple[list[tuple[Sample, np.ndarr
 
 @dataclass
 class GridTargets:
-    """Per-cell training targets on a G x G grid (DMPR-PS: one junction per cell).
+    """Per-cell training targets on a grid of rows x columns (G x G for the square input; a PSDet
+    strip trained at its own size has a narrow one), DMPR-PS: one junction per cell.
 
     `shape_known` and `direction_known` are 1 where the label says the shape or the direction;
     position-only labels (PSDet) leave them 0, and the losses that need them skip those cells."""
 
-    junction: np.ndarray  # (G, G) float32, 1 where a junction falls in the cell
-    shape: np.ndarray  # (G, G) int64, 0 = T, 1 = L (valid where junction == 1 and shape_known)
-    offset: np.ndarray  # (2, G, G) float32, x and y inside the cell in [0, 1)
-    direction: np.ndarray  # (2, G, G) float32, cos and sin (valid where direction_known)
-    shape_known: np.ndarray  # (G, G) float32
-    direction_known: np.ndarray  # (G, G) float32
+    junction: np.ndarray  # (rows, columns) float32, 1 where a junction falls in the cell
+    shape: np.ndarray  # (rows, columns) int64, 0 = T, 1 = L (valid where junction == 1 and shape_known)
+    offset: np.ndarray  # (2, rows, columns) float32, x and y inside the cell in [0, 1)
+    direction: np.ndarray  # (2, rows, columns) float32, cos and sin in pixels (valid where direction_known)
+    shape_known: np.ndarray  # (rows, columns) float32
+    direction_known: np.ndarray  # (rows, columns) float32
 
 
-def make_grid_targets(junctions: Junctions, grid_size: int) -> GridTargets:
-    """Junctions outside [0, 1) are dropped; of two junctions in one cell the first is kept.
-    Unknown shapes (SHAPE_UNKNOWN) and directions (NaN) get target 0 and a 0 in their mask."""
-    g = grid_size
+def make_grid_targets(junctions: Junctions, grid_size: int | tuple[int, int]) -> GridTargets:
+    """Targets on a G x G grid, or on (columns, rows) for a view that is not square.
+
+    Junctions outside [0, 1) are dropped; of two junctions in one cell the first is kept.
+    Unknown shapes (SHAPE_UNKNOWN) and directions (NaN) get target 0 and a 0 in their mask.
+    Directions are normalised-space angles in `junctions`; the targets hold them in pixels (cells
+    are square), which is the same angle on a square grid and the true one on a narrow grid."""
+    columns, rows = (grid_size, grid_size) if isinstance(grid_size, int) else grid_size
     inside = (junctions.x >= 0) & (junctions.x < 1) & (junctions.y >= 0) & (junctions.y < 1)
     kept = junctions.select(np.nonzero(inside)[0])
-    col = np.floor(kept.x * g).astype(np.int64)
-    row = np.floor(kept.y * g).astype(np.int64)
+    col = np.floor(kept.x * columns).astype(np.int64)
+    row = np.floor(kept.y * rows).astype(np.int64)
     # Reverse order so that, with repeated cells, numpy's last write is the first junction.
     order = np.arange(len(kept))[::-1]
     row, col = row[order], col[order]
@@ -165,19 +171,19 @@ def make_grid_targets(junctions: Junctions, grid_size: int) -> GridTargets:
     shape_known = shape != SHAPE_UNKNOWN
     direction_known = np.isfinite(direction)
     targets = GridTargets(
-        junction=np.zeros((g, g), np.float32),
-        shape=np.zeros((g, g), np.int64),
-        offset=np.zeros((2, g, g), np.float32),
-        direction=np.zeros((2, g, g), np.float32),
-        shape_known=np.zeros((g, g), np.float32),
-        direction_known=np.zeros((g, g), np.float32),
+        junction=np.zeros((rows, columns), np.float32),
+        shape=np.zeros((rows, columns), np.int64),
+        offset=np.zeros((2, rows, columns), np.float32),
+        direction=np.zeros((2, rows, columns), np.float32),
+        shape_known=np.zeros((rows, columns), np.float32),
+        direction_known=np.zeros((rows, columns), np.float32),
     )
     targets.junction[row, col] = 1.0
     targets.shape[row, col] = np.where(shape_known, shape, 0)
     targets.shape_known[row, col] = shape_known
-    targets.offset[0, row, col] = kept.x[order] * g - col
-    targets.offset[1, row, col] = kept.y[order] * g - row
-    safe = np.where(direction_known, direction, 0.0)
+    targets.offset[0, row, col] = kept.x[order] * columns - col
+    targets.offset[1, row, col] = kept.y[order] * rows - row
+    safe = direction_to_pixels(np.where(direction_known, direction, 0.0), (columns, rows))
     targets.direction[0, row, col] = np.where(direction_known, np.cos(safe), 0.0)
     targets.direction[1, row, col] = np.where(direction_known, np.sin(safe), 0.0)
     targets.direction_known[row, col] = direction_known

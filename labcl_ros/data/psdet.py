@@ -12,7 +12,8 @@ image. So a point (u, v) is a continuous coordinate, the one `labcl_ros.geometry
 
 The detector squares any input, so strips are scored inside a 600 x 600 black canvas where an
 around-view image would hold them (`to_canvas`): the strip's own black ego-car corner then lies
-where PS2.0's ego car is (x 250..350).
+where PS2.0's ego car is (x 250..350). Training may instead take a strip at its own size
+(`strip_truth`, a narrow grid).
 
 No ROS imports; bad files are reported by name and skipped, as in labcl_ros.data.dataset.
 """
@@ -257,6 +258,23 @@ def to_canvas(image_bgr: np.ndarray, points: np.ndarray, side: str, directions: 
         score=np.ones(n),
     )
     return canvas, GroundTruth(junctions, np.zeros((0, 2), dtype=np.int64))
+
+
+def strip_truth(points: np.ndarray, directions: np.ndarray | None = None) -> GroundTruth:
+    """The points as position-only ground truth normalised in the strip's own 192 x 600 frame,
+    for training at the strip's own size; `directions` (pixel angles, NaN where unknown) become
+    normalised-space angles there, as `Junctions.direction` holds them."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    n = len(points)
+    pixel = np.full(n, math.nan) if directions is None else np.asarray(directions, dtype=np.float64)
+    junctions = Junctions(
+        x=points[:, 0] / STRIP_WIDTH,
+        y=points[:, 1] / STRIP_HEIGHT,
+        direction=np.arctan2(np.sin(pixel) / STRIP_HEIGHT, np.cos(pixel) / STRIP_WIDTH),
+        shape=np.full(n, SHAPE_UNKNOWN),
+        score=np.ones(n),
+    )
+    return GroundTruth(junctions, np.zeros((0, 2), dtype=np.int64))
 
 
 def from_canvas(x_norm: np.ndarray, y_norm: np.ndarray, side: str) -> tuple[np.ndarray, np.ndarray]:

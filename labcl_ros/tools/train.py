@@ -29,7 +29,7 @@ import torch
 from labcl_ros.config import ConfigError
 from labcl_ros.data.labels import LabelError
 from labcl_ros.model.checkpoint import CheckpointError
-from labcl_ros.training.config import TrainConfig, load_train_config, recorded_train_config
+from labcl_ros.training.config import STRIP_LAYOUTS, TrainConfig, load_train_config, recorded_train_config
 
 PROG = "labcl_train"
 
@@ -68,6 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
     overrides.add_argument("--seed", type=int)
     overrides.add_argument("--workers", type=int, help="data loader worker processes")
     overrides.add_argument("--background-anchors", type=int, help="sample this many background anchors per step")
+    overrides.add_argument("--strip-layout", choices=STRIP_LAYOUTS,
+                           help="how every PSDet source trains: in the 600 x 600 canvas or at the strip's own size")
+    overrides.add_argument("--batch-by-source", action="store_true",
+                           help="every batch from one source (implied by --strip-layout own_size)")
     switches = parser.add_argument_group("ablation switches")
     switches.add_argument("--baseline", action="store_true", help="no contrastive part at all (one view)")
     switches.add_argument("--no-hard-negatives", action="store_true", help="leave the hard-negative bank M_B out")
@@ -81,6 +85,14 @@ def apply_overrides(config: TrainConfig, args: argparse.Namespace) -> TrainConfi
     plain = {"epochs": args.epochs, "max_images": args.max_images, "max_val_images": args.max_val_images,
              "batch_size": args.batch_size, "device": args.device, "seed": args.seed, "workers": args.workers}
     config = dataclasses.replace(config, **{k: v for k, v in plain.items() if v is not None})
+    if args.strip_layout is not None:
+        if not any(source.format == "psdet" for source in config.data):
+            raise ConfigError("--strip-layout: the config's data has no PSDet source")
+        config = dataclasses.replace(config, data=[
+            dataclasses.replace(source, strip_layout=args.strip_layout) if source.format == "psdet" else source
+            for source in config.data])
+    if args.batch_by_source:
+        config = dataclasses.replace(config, batch_by_source=True)
     loss = config.loss
     if args.background_anchors is not None:
         loss = dataclasses.replace(loss, background_anchors=args.background_anchors)

@@ -21,44 +21,54 @@ from labcl_ros.training.config import AugmentConfig
 LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 
 
-def view_affine(source_size: tuple[int, int], out_size: int, angle: float, crop: tuple[float, float, float, float]
+Size = int | tuple[int, int]  # a square view's side, or (width, height)
+
+
+def _width_height(size: Size) -> tuple[int, int]:
+    return (size, size) if isinstance(size, int) else size
+
+
+def view_affine(source_size: tuple[int, int], out_size: Size, angle: float, crop: tuple[float, float, float, float]
                 ) -> np.ndarray:
     """2 x 3 map of continuous pixel coordinates from the source image to the view.
 
     The source is rotated by `angle` (radians, counter-clockwise on screen) about its centre, then
     the crop (x0, y0, width, height, in source pixels of the rotated frame) is scaled to the view."""
     width, height = source_size
+    out_width, out_height = _width_height(out_size)
     centre = np.array([width / 2.0, height / 2.0])
     cos, sin = math.cos(angle), math.sin(angle)
     # Image y points down, so a counter-clockwise turn on screen is [[c, s], [-s, c]].
     rotation = np.array([[cos, sin], [-sin, cos]])
     x0, y0, crop_w, crop_h = crop
-    scale = np.diag([out_size / crop_w, out_size / crop_h])
+    scale = np.diag([out_width / crop_w, out_height / crop_h])
     linear = scale @ rotation
     shift = scale @ (centre - rotation @ centre - np.array([x0, y0]))
     return np.concatenate([linear, shift[:, None]], axis=1)
 
 
-def warp_image(image: np.ndarray, affine: np.ndarray, out_size: int) -> np.ndarray:
+def warp_image(image: np.ndarray, affine: np.ndarray, out_size: Size) -> np.ndarray:
     """Apply a continuous-coordinate affine with cv2 (pixel-centre convention)."""
     linear, shift = affine[:, :2], affine[:, 2]
     centre_shift = linear @ np.array([0.5, 0.5]) + shift - 0.5
     matrix = np.concatenate([linear, centre_shift[:, None]], axis=1)
-    return cv2.warpAffine(image, matrix, (out_size, out_size), flags=cv2.INTER_LINEAR,
+    return cv2.warpAffine(image, matrix, _width_height(out_size), flags=cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
 
 
 def warp_junctions(junctions: Junctions, affine: np.ndarray, source_size: tuple[int, int],
-                   out_size: int) -> Junctions:
+                   out_size: Size) -> Junctions:
     """Junctions (normalised in the source) moved into the view; those outside it are dropped."""
     width, height = source_size
+    out_width, out_height = _width_height(out_size)
     linear, shift = affine[:, :2], affine[:, 2]
     points = np.stack([junctions.x * width, junctions.y * height], axis=0)
     u, v = linear @ points + shift[:, None]
     # Directions live in normalised space: to pixels, through the linear part, back.
     vectors = linear @ np.stack([np.cos(junctions.direction) * width, np.sin(junctions.direction) * height])
-    x, y = u / out_size, v / out_size
-    moved = Junctions(x, y, np.arctan2(vectors[1], vectors[0]), junctions.shape, junctions.score)
+    x, y = u / out_width, v / out_height
+    direction = np.arctan2(vectors[1] / out_height, vectors[0] / out_width)
+    moved = Junctions(x, y, direction, junctions.shape, junctions.score)
     inside = (x >= 0) & (x < 1) & (y >= 0) & (y < 1)
     return moved.select(np.nonzero(inside)[0])
 
@@ -122,5 +132,25 @@ def random_view(image_rgb: np.ndarray, junctions: Junctions, out_size: int, rng:
     source_size = (image_rgb.shape[1], image_rgb.shape[0])
     angle = math.radians(rng.uniform(-config.rotation_deg, config.rotation_deg))
     affine = view_affine(source_size, out_size, angle, random_crop(rng, source_size, config))
+    view = warp_image(image_rgb, affine, out_size)
+    return colour(view, rng, config), warp_junctions(junctions, affine, source_size, out_size)
+
+
+def random_strip_view(image_rgb: np.ndarray, junctions: Junctions, out_size: tuple[int, int],
+                      rng: np.random.Generator, config: AugmentConfig, colour: Photometric = photometric
+                      ) -> tuple[np.ndarray, Junctions]:
+    """One augmented view of a PSDet strip at its own size: out_size (width, height) is narrow, so
+    the strip keeps its long axis vertical (a half turn or none, which also swaps the car's side)
+    and one scale on both axes (a crop of the view's shape, `crop_scale` of the height squared;
+    where it is wider than the strip, black fills the rest, as beside the car)."""
+    source_size = (image_rgb.shape[1], image_rgb.shape[0])
+    width, height = source_size
+    out_width, out_height = out_size
+    crop_h = height * math.sqrt(rng.uniform(*config.crop_scale))
+    crop_w = crop_h * out_width / out_height
+    x0 = rng.uniform(min(0.0, width - crop_w), max(0.0, width - crop_w))
+    y0 = rng.uniform(0.0, height - crop_h)
+    angle = math.pi if config.rotation_deg >= 90.0 and rng.random() < 0.5 else 0.0
+    affine = view_affine(source_size, out_size, angle, (x0, y0, crop_w, crop_h))
     view = warp_image(image_rgb, affine, out_size)
     return colour(view, rng, config), warp_junctions(junctions, affine, source_size, out_size)

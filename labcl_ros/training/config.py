@@ -88,6 +88,7 @@ class LossConfig:
 
 
 DATA_FORMATS = ("ps2", "psdet")
+STRIP_LAYOUTS = ("canvas", "own_size")
 
 
 @dataclass
@@ -105,10 +106,23 @@ class DataSource:
     # psdet: directions read from the paint (labcl_ros.data.pseudo_labels) for the training strips;
     # pseudo-labels, not truth, so off unless asked for. Shapes stay unknown either way.
     pseudo_directions: bool = False
+    # psdet: "canvas" trains a strip inside the 600 x 600 black canvas it is detected in; "own_size"
+    # at its own size, a narrow view and grid (a third of the pixels), in batches of strips only.
+    strip_layout: str = "canvas"
+
+    @property
+    def own_size(self) -> bool:
+        return self.format == "psdet" and self.strip_layout == "own_size"
 
     def validate(self) -> None:
         if self.format not in DATA_FORMATS:
             raise ConfigError(f"data format must be one of {', '.join(DATA_FORMATS)}, got {self.format!r}")
+        if self.strip_layout not in STRIP_LAYOUTS:
+            raise ConfigError(f"data strip_layout must be one of {', '.join(STRIP_LAYOUTS)}, got "
+                              f"{self.strip_layout!r} for {self.path}")
+        if self.strip_layout != "canvas" and self.format != "psdet":
+            raise ConfigError(f"data strip_layout {self.strip_layout!r} is for PSDet strips; "
+                              f"{self.path} is {self.format}")
         if not self.weight > 0:
             raise ConfigError(f"data weight must be positive, got {self.weight} for {self.path}")
         for name in ("max_images", "max_val_images"):
@@ -148,6 +162,13 @@ class TrainConfig:
     data: list[DataSource] = field(default_factory=list)
     # Steps per epoch when mixing (null: one pass over all training images, in expectation).
     steps_per_epoch: int | None = None
+    # Every batch from one source, drawn by the weights batch by batch. Implied when strips train
+    # at their own size (their views are narrow and cannot be stacked with square ones).
+    batch_by_source: bool = False
+
+    @property
+    def batches_by_source(self) -> bool:
+        return self.batch_by_source or any(source.own_size for source in self.data)
 
     def validate(self) -> None:
         for source in self.data:

@@ -20,6 +20,7 @@ from labcl_ros.data.labels import GroundTruth
 from labcl_ros.data.psdet import (
     CANVAS,
     DEFAULT_VAL_DRIVES,
+    STRIP_HEIGHT,
     STRIP_WIDTH,
     StripSample,
     find_strips,
@@ -28,11 +29,13 @@ from labcl_ros.data.psdet import (
     spread_evenly,
     spread_per_drive,
     strip_offset,
+    strip_truth,
     to_canvas,
 )
 from labcl_ros.data.pseudo_labels import paint_directions, side_normal
+from labcl_ros.model.network import ModelConfig
 from labcl_ros.structures import SHAPE_L
-from labcl_ros.training.augment import photometric, random_view
+from labcl_ros.training.augment import photometric, random_strip_view, random_view
 from labcl_ros.training.config import DataSource, TrainConfig
 
 
@@ -45,6 +48,19 @@ class LoadedSample:
     # A PSDet strip is cached as the canvas columns it covers: the band's first column in the
     # cached canvas (the rest of the canvas is black and rebuilt on use).
     band: int | None = None
+    own_size: bool = False  # a PSDet strip cached and trained at its own size, not in a canvas
+
+
+def strip_view_width(model: ModelConfig) -> int:
+    """Width of a strip's own-size view: the strip at the canvas's scale, rounded up to whole cells."""
+    cells = math.ceil(model.input_size * STRIP_WIDTH / CANVAS / model.output_stride)
+    return cells * model.output_stride
+
+
+def view_size(item: LoadedSample, model: ModelConfig) -> tuple[int, int]:
+    """(width, height) of the item's training views: the square input, or a strip's narrow view."""
+    width = strip_view_width(model) if item.own_size else model.input_size
+    return width, model.input_size
 
 
 @dataclass
@@ -93,17 +109,24 @@ def _load(samples: list[Sample], side: int | None, keep_images: bool) -> tuple[l
     return items, skipped
 
 
-def _load_strips(samples: list[StripSample], side: int, as_band: bool, pseudo_directions: bool = False
-                 ) -> tuple[list[LoadedSample], list[str]]:
+def _load_strips(samples: list[StripSample], side: int, as_band: bool, pseudo_directions: bool = False,
+                 own_size: bool = False) -> tuple[list[LoadedSample], list[str]]:
     """Strips in their canvas, resized to side x side; `as_band` keeps only the covered columns
-    (a third of the memory), which `canvas_image` puts back in place. With `pseudo_directions`
-    the junctions get the directions read from the paint (NaN where unsure)."""
+    (a third of the memory), which `canvas_image` puts back in place. With `own_size` a strip is
+    kept alone, `side` rows tall. With `pseudo_directions` the junctions get the directions read
+    from the paint (NaN where unsure)."""
     items, skipped = [], []
     for sample in samples:
         loaded, bad = load_strips([sample])
         skipped += bad
         for s, image, points in loaded:
             directions = paint_directions(image, points, side_normal(s.side)) if pseudo_directions else None
+            if own_size:
+                width = round(STRIP_WIDTH * side / STRIP_HEIGHT)
+                strip = cv2.resize(image[..., ::-1], (width, side), interpolation=cv2.INTER_AREA)
+                items.append(LoadedSample(s, np.ascontiguousarray(strip), strip_truth(points, directions),
+                                          (STRIP_WIDTH, STRIP_HEIGHT), own_size=True))
+                continue
             canvas, truth = to_canvas(image, points, s.side, directions)
             cached = _cache(canvas, side)
             band = None
@@ -199,25 +222,27 @@ def _psdet_source(source: DataSource, config: TrainConfig, with_validation: bool
     train_samples = spread_evenly(train_samples, source.max_images)
     val_samples = spread_per_drive(val_samples, source.max_val_images)
     train, bad = _load_strips(train_samples, round(config.model.input_size * config.cache_scale), as_band=True,
-                              pseudo_directions=source.pseudo_directions)
+                              pseudo_directions=source.pseudo_directions, own_size=source.own_size)
     skipped = list(index.skipped) + bad
     val, bad = _load_strips(val_samples if with_validation else [], config.model.input_size, as_band=False)
     return train, val, skipped + bad
 
 
-def class_frequencies(samples: list[LoadedSample], grid_size: int) -> dict[str, list[float]]:
-    """q_k counted once over the training set on the G x G grid: background vs junction over all
-    cells, T vs L over the junction cells whose label gives the shape (a class never seen is
-    given one cell so log q stays finite)."""
-    junction_cells = shaped_cells = l_cells = 0
+def class_frequencies(samples: list[LoadedSample], model: ModelConfig) -> dict[str, list[float]]:
+    """q_k counted once over the training set on the grid each image trains on: background vs
+    junction over all cells, T vs L over the junction cells whose label gives the shape (a class
+    never seen is given one cell so log q stays finite)."""
+    junction_cells = shaped_cells = l_cells = cells = 0
     for item in samples:
-        targets = make_grid_targets(item.truth.junctions, grid_size)
+        width, height = view_size(item, model)
+        grid = (width // model.output_stride, height // model.output_stride)
+        cells += grid[0] * grid[1]
+        targets = make_grid_targets(item.truth.junctions, grid)
         mask = targets.junction > 0
         junction_cells += int(mask.sum())
         with_shape = mask & (targets.shape_known > 0)
         shaped_cells += int(with_shape.sum())
         l_cells += int((targets.shape[with_shape] == SHAPE_L).sum())
-    cells = len(samples) * grid_size * grid_size
     junction_cells = min(max(junction_cells, 1), cells - 1)
     shaped_cells = max(shaped_cells, 2)
     l_cells = min(max(l_cells, 1), shaped_cells - 1)
@@ -253,14 +278,20 @@ class ViewDataset(Dataset):
         rng = np.random.default_rng([self.config.seed, epoch, index])
         item = self.samples[index]
         image = self.image(item)
-        size, grid = self.config.model.input_size, self.config.model.grid_size
+        model = self.config.model
+        width, height = view_size(item, model)
+        grid = (width // model.output_stride, height // model.output_stride)
         images, targets = [], []
         for _ in range(self.views):
-            view, junctions = random_view(image, item.truth.junctions, size, rng, self.config.augment,
-                                           self.colour)
+            if item.own_size:
+                view, junctions = random_strip_view(image, item.truth.junctions, (width, height), rng,
+                                                    self.config.augment, self.colour)
+            else:
+                view, junctions = random_view(image, item.truth.junctions, width, rng, self.config.augment,
+                                              self.colour)
             images.append(view)
             targets.append(make_grid_targets(junctions, grid))
-        batch = {"images": torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2)}  # (V, 3, S, S) uint8 RGB
+        batch = {"images": torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2)}  # (V, 3, H, W) uint8 RGB
         for name in TARGET_NAMES:
             batch[name] = torch.from_numpy(np.stack([getattr(t, name) for t in targets]))
         return batch
@@ -294,22 +325,26 @@ class EpochSampler(Sampler):
 class MixedSampler(EpochSampler):
     """Draws from several sources by weight: each draw picks a source with probability weight /
     sum of weights, then that source's next image in a per-epoch permutation (so a source's images
-    come round evenly). Keys are (epoch, index into the concatenated sources); the whole epoch is
-    a function of (seed, epoch), so resuming mid-epoch repeats it exactly."""
+    come round evenly). With `group` > 1 a source is picked for `group` consecutive draws at a
+    time: batch size x world size makes every rank's batch one source's. Keys are (epoch, index
+    into the concatenated sources); the whole epoch is a function of (seed, epoch), so resuming
+    mid-epoch repeats it exactly."""
 
     def __init__(self, sizes: list[int], weights: list[float], draws: int, seed: int, rank: int = 0,
-                 world_size: int = 1) -> None:
+                 world_size: int = 1, group: int = 1) -> None:
         super().__init__(sum(sizes), seed, rank, world_size)
         if len(sizes) != len(weights) or not sizes or min(sizes) < 1:
             raise ValueError(f"one positive size per weight needed, got sizes {sizes} and weights {weights}")
         self.sizes = list(sizes)
         self.weights = np.asarray(weights, dtype=np.float64) / float(np.sum(weights))
-        self.draws = draws
+        self.group = max(1, group)
+        self.draws = -(-draws // self.group) * self.group  # whole groups, so no batch mixes sources
         self.offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
 
     def indices(self) -> list[int]:
         rng = np.random.default_rng([self.seed, self.epoch])
-        per_draw = rng.choice(len(self.sizes), size=self.draws, p=self.weights)
+        groups = -(-self.draws // self.group)
+        per_draw = np.repeat(rng.choice(len(self.sizes), size=groups, p=self.weights), self.group)[: self.draws]
         keys = np.empty(self.draws, dtype=np.int64)
         for source, size in enumerate(self.sizes):
             where = np.nonzero(per_draw == source)[0]

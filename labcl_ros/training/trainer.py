@@ -147,7 +147,7 @@ class Trainer:
             raise ResumeError(f"{resume}: its model config {checkpoint.model.config} differs from {config.model}")
         # q_k is counted once over the training set and then travels with the checkpoint.
         self.frequencies = (checkpoint.metadata["class_frequencies"] if checkpoint is not None
-                            else class_frequencies(self.splits.train, config.model.grid_size))
+                            else class_frequencies(self.splits.train, config.model))
 
         torch.manual_seed(config.seed)
         self.model = LaBCLNet(config.model, config.backbone_weights).to(self.device)
@@ -200,7 +200,8 @@ class Trainer:
         weights = [source.weight for source in config.data] if len(sizes) == len(config.data) else [1.0] * len(sizes)
         draws = (config.steps_per_epoch * config.batch_size * context.world_size if config.steps_per_epoch
                  else sum(sizes))
-        return MixedSampler(sizes, weights, draws, config.seed, context.rank, context.world_size)
+        group = config.batch_size * context.world_size if config.batches_by_source else 1
+        return MixedSampler(sizes, weights, draws, config.seed, context.rank, context.world_size, group)
 
     def _initialise(self, path: str | Path) -> None:
         """Weights of another model (the shipped one included) as the starting point."""

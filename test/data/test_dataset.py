@@ -18,7 +18,7 @@ from labcl_ros.data.dataset import (
     split_dir,
     summarise_skipped,
 )
-from labcl_ros.structures import SHAPE_L, SHAPE_T, Junctions
+from labcl_ros.structures import SHAPE_L, SHAPE_T, SHAPE_UNKNOWN, Junctions
 
 LABEL = {"marks": [[150.5, 300.5, 150.5, 400.5, 0], [450.5, 300.5, 350.5, 300.5, 1]], "slots": [[1, 2, 1, 90]]}
 
@@ -119,6 +119,23 @@ def test_grid_targets_for_any_grid(grid: int) -> None:
         assert targets.direction[0, row, col] == pytest.approx(math.cos(junctions.direction[k]), abs=1e-6)
         assert targets.direction[1, row, col] == pytest.approx(math.sin(junctions.direction[k]), abs=1e-6)
     assert np.all((targets.offset >= 0) & (targets.offset < 1))
+
+
+def test_grid_targets_on_a_narrow_grid_hold_cells_offsets_and_pixel_directions() -> None:
+    """A strip's own-size view: 3 columns by 10 rows. Directions come in normalised space and go
+    out in pixels (cells are square), so a normalised 45 degrees is steeper on this grid."""
+    junctions = Junctions(x=[0.5, 0.9], y=[0.25, 0.95], direction=[math.pi / 4, math.nan],
+                          shape=[SHAPE_UNKNOWN, SHAPE_UNKNOWN], score=[1, 1])
+    targets = make_grid_targets(junctions, (3, 10))
+    assert targets.junction.shape == (10, 3) and targets.direction.shape == (2, 10, 3)
+    assert targets.junction[2, 1] == 1 and targets.junction[9, 2] == 1 and targets.junction.sum() == 2
+    assert targets.offset[:, 2, 1] == pytest.approx([0.5, 0.5])
+    assert targets.offset[:, 9, 2] == pytest.approx([0.7, 0.5])
+    expected = math.atan2(10, 3)  # (1, 1) normalised is (3, 10) cells
+    assert targets.direction[:, 2, 1] == pytest.approx([math.cos(expected), math.sin(expected)], abs=1e-6)
+    assert targets.direction_known[2, 1] == 1 and targets.direction_known[9, 2] == 0
+    assert targets.shape_known.sum() == 0
+    assert np.array_equal(make_grid_targets(junctions, (8, 8)).junction, make_grid_targets(junctions, 8).junction)
 
 
 def test_grid_targets_keep_first_in_cell_and_drop_outside() -> None:

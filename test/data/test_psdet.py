@@ -1,8 +1,9 @@
 """The PSDet strip reader: the three folder layouts, both image sizes, odd and deleted objects, bad
-files skipped by name, the canvas round trip, the split by drive, and the shared copy's counts."""
+files skipped by name, the canvas round trip, the own-size labels, the split by drive, and the shared copy's counts."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import cv2
@@ -24,8 +25,10 @@ from labcl_ros.data.psdet import (
     read_strip_label,
     split_by_drive,
     strip_offset,
+    strip_truth,
     to_canvas,
 )
+from labcl_ros.geometry import direction_to_pixels
 from labcl_ros.structures import SHAPE_UNKNOWN
 
 SHARED_PSDET = Path(__file__).resolve().parents[2].parent / "shared" / "psdet"
@@ -210,6 +213,17 @@ def test_canvas_places_the_strip_beside_the_ego_car_and_round_trips(side: str, o
     assert truth.slots.shape == (0, 2) and truth.slots.dtype == np.int64
     u, v = from_canvas(junctions.x, junctions.y, side)
     np.testing.assert_allclose(np.stack([u, v], axis=1), points, atol=1e-9)
+
+
+def test_strip_truth_normalises_in_the_strips_own_frame_and_keeps_pixel_directions() -> None:
+    points = np.array([[48.0, 150.0], [96.0, 300.0], [0.0, 600.0]])
+    directions = np.array([math.pi, math.pi / 3, math.nan])
+    junctions = strip_truth(points, directions).junctions
+    np.testing.assert_allclose(junctions.x, points[:, 0] / 192)
+    np.testing.assert_allclose(junctions.y, points[:, 1] / 600)
+    np.testing.assert_allclose(direction_to_pixels(junctions.direction[:2], (192, 600)), directions[:2], atol=1e-12)
+    assert np.isnan(junctions.direction[2]) and np.all(junctions.shape == SHAPE_UNKNOWN)
+    assert np.isnan(strip_truth(points).junctions.direction).all()
 
 
 def test_canvas_refuses_wrong_sizes_and_sides() -> None:

@@ -8,9 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
+from labcl_ros.data.psdet import strip_truth
+from labcl_ros.geometry import direction_to_pixels
 from labcl_ros.harness.reference_augment import photometric_reference
 from labcl_ros.structures import Junctions
-from labcl_ros.training.augment import photometric, random_view
+from labcl_ros.training.augment import photometric, random_strip_view, random_view
 from labcl_ros.training.config import AugmentConfig
 
 GEOMETRY_ONLY = AugmentConfig(blur_prob=0.0, erase_prob=0.0, brightness=0.0, contrast=0.0, saturation=0.0,
@@ -56,6 +58,40 @@ def test_junctions_and_directions_follow_the_image(seed: int) -> None:
         inside = np.all((centre > 3) & (centre < size - 3))
         if inside:
             assert np.min(np.linalg.norm(labelled - centre, axis=1)) < 4
+
+
+def drawn_strip() -> tuple[np.ndarray, Junctions]:
+    """A 192 x 600 strip with a white dot at each point and a green arm along its pixel direction."""
+    points = np.array([[120.0, 100.0], [60.0, 290.0], [150.0, 480.0]])
+    directions = np.array([math.pi, 2.5, -0.4])  # pixel angles
+    image = np.zeros((600, 192, 3), np.uint8)
+    for (u, v), d in zip(points, directions):
+        end = (u + 40 * math.cos(d), v + 40 * math.sin(d))
+        cv2.line(image, (round(u - 0.5), round(v - 0.5)), (round(end[0] - 0.5), round(end[1] - 0.5)), (0, 128, 0), 5)
+        cv2.circle(image, (round(u - 0.5), round(v - 0.5)), 5, (255, 255, 255), -1)
+    return image, strip_truth(points, directions).junctions
+
+
+def test_a_strip_view_keeps_its_own_shape_one_scale_and_its_labels() -> None:
+    image, junctions = drawn_strip()
+    size = (48, 128)
+    turns = set()
+    for seed in range(12):
+        view, moved = random_strip_view(image, junctions, size, np.random.default_rng(seed), GEOMETRY_ONLY)
+        assert view.shape == (128, 48, 3)
+        assert len(moved) >= 1
+        pixel_directions = direction_to_pixels(moved.direction, size)
+        for x, y, d in zip(moved.x, moved.y, pixel_directions):
+            u, v = x * size[0], y * size[1]
+            assert pixel(view, u, v)[0] > 120, "the white dot lies under the junction"
+            # One scale on both axes: the arm lies along the pixel direction the label says.
+            along = (u + 5 * math.cos(d), v + 5 * math.sin(d))
+            if 0 <= along[0] < size[0] and 0 <= along[1] < size[1]:
+                assert pixel(view, *along)[1] > 40
+        # The first point's arm points to -u in the strip: a half turn makes it +u.
+        level = np.abs(np.sin(pixel_directions)) < 0.05
+        turns.update(bool(c > 0) for c in np.cos(pixel_directions[level]))
+    assert turns == {False, True}, "both a half turn and none occur"
 
 
 def test_junctions_leaving_the_view_are_dropped() -> None:

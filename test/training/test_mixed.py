@@ -1,6 +1,7 @@
-"""Mixed training data: the sampler's proportions, PSDet strips split by drive, position-only
-labels masked out of the shape and direction losses, the fast step against the fp32 step, and
-starting from another model's weights."""
+"""Mixed training data: the sampler's proportions and its batches by source, PSDet strips split by
+drive and trained in the canvas or at their own size, position-only labels masked out of the
+shape and direction losses, the fast step against the fp32 step, and starting from another
+model's weights."""
 
 from __future__ import annotations
 
@@ -13,12 +14,21 @@ import numpy as np
 import pytest
 import torch
 
+from labcl_ros.config import ConfigError
 from labcl_ros.data.dataset import make_grid_targets
 from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
 from labcl_ros.model.network import TRAINING_ONLY_PREFIXES, LaBCLNet
 from labcl_ros.structures import SHAPE_UNKNOWN
 from labcl_ros.training.config import DataSource
-from labcl_ros.training.data import TARGET_NAMES, MixedSampler, _load_strips, canvas_image, load_sources
+from labcl_ros.training.data import (
+    TARGET_NAMES,
+    MixedSampler,
+    _load_strips,
+    canvas_image,
+    class_frequencies,
+    load_sources,
+    strip_view_width,
+)
 from labcl_ros.training.ship import ship_model
 from labcl_ros.training.trainer import ResumeError, Trainer
 
@@ -76,6 +86,55 @@ def test_the_sampler_splits_one_epoch_between_ranks() -> None:
     whole = MixedSampler([7, 20], [1.0, 1.0], draws=101, seed=2).indices()
     interleaved = [key for triple in zip(*shares) for key in triple]
     assert interleaved[:101] == whole
+
+
+def test_the_sampler_can_draw_whole_batches_from_one_source() -> None:
+    """group = batch size x world size: every rank's batch of 4 comes from one source, and the
+    sources keep their shares (1 : 3 by weight, over 1,000 groups)."""
+    ranks = [MixedSampler([10, 1000], [1.0, 3.0], draws=7998, seed=5, rank=r, world_size=2, group=8)
+             for r in range(2)]
+    for sampler in ranks:
+        batches = np.array(sampler.indices()).reshape(-1, 4) < 10
+        assert np.all(batches.all(axis=1) | ~batches.any(axis=1))
+        assert abs(batches[:, 0].mean() - 0.25) < 0.05
+    assert len(ranks[0].indices()) == 4000  # rounded up to whole groups
+    ungrouped = MixedSampler([10, 1000], [1.0, 3.0], draws=8000, seed=5)
+    assert MixedSampler([10, 1000], [1.0, 3.0], draws=8000, seed=5, group=1).indices() == ungrouped.indices()
+
+
+def test_strips_at_their_own_size_train_on_a_narrow_grid_in_batches_of_strips(make_config, synthetic_data: Path,
+                                                                              strips: Path, tmp_path: Path) -> None:
+    config = mixed_config(make_config, synthetic_data, strips, epochs=1)
+    config.data[1] = dataclasses.replace(config.data[1], strip_layout="own_size", pseudo_directions=True)
+    assert config.batches_by_source and not mixed_config(make_config, synthetic_data, strips).batches_by_source
+    trainer = Trainer(config, None, tmp_path, progress=False, log=quiet)
+    model = config.model
+    width = strip_view_width(model)
+    assert width == 48  # 128 px x 192 / 600 = 41 px, rounded up to 3 cells of 16
+    strip_items = trainer.splits.train[trainer.splits.source_sizes[0]:]
+    assert all(item.own_size and item.band is None for item in strip_items)
+    side = round(model.input_size * config.cache_scale)
+    assert strip_items[0].image_rgb.shape == (side, round(192 * side / 600), 3)
+    first = trainer.splits.source_sizes[0]
+    item = trainer.dataset[(0, first)]
+    assert item["images"].shape[-2:] == (model.input_size, width)
+    assert item["junction"].shape[-2:] == (model.grid_size, width // model.output_stride)
+    assert item["junction"].sum() == trainer.dataset.views * 2  # both points in every view
+    assert trainer.dataset[(0, 0)]["images"].shape[-2:] == (model.input_size, model.input_size)
+    # q_id counts each image's own grid: the strips' 3 x 8 cells, not 8 x 8.
+    cells = trainer.splits.source_sizes[0] * 64 + len(strip_items) * 24
+    junctions = sum(len(i.truth.junctions) for i in trainer.splits.train)  # one per cell here
+    assert class_frequencies(trainer.splits.train, model)["id"][1] == pytest.approx(junctions / cells, rel=0.05)
+    assert trainer.fit() == "finished"
+    assert trainer.global_step == 2 and np.isfinite(trainer.history[-1]["loss"])
+    assert trainer.history[-1]["strip_images"] == 6  # validation stays in the canvas, as detection runs
+
+
+def test_a_strip_layout_is_checked_by_name(make_config, synthetic_data: Path, strips: Path) -> None:
+    with pytest.raises(ConfigError, match="strip_layout must be one of canvas, own_size"):
+        DataSource(str(strips), "psdet", strip_layout="native").validate()
+    with pytest.raises(ConfigError, match="is for PSDet strips"):
+        DataSource(str(synthetic_data), "ps2", strip_layout="own_size").validate()
 
 
 def test_psdet_sources_split_by_drive_and_carry_position_only_labels(make_config, synthetic_data: Path,

@@ -1,5 +1,5 @@
 """`labcl_train` end to end on tiny configs: training, resume, the embedding plot, the ablation table,
-and one clear error (no traceback) for bad input."""
+the config overrides, and one clear error (no traceback) for bad input."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ import torch
 import yaml
 
 from labcl_ros.model.checkpoint import load_checkpoint
-from labcl_ros.tools.train import main
+from labcl_ros.tools.train import apply_overrides, build_parser, main
+from labcl_ros.training.config import DataSource
 from labcl_ros.training.trainer import Trainer
 
 
@@ -131,3 +132,19 @@ def test_bad_input_gives_one_error_line(make_config, synthetic_data, tmp_path, c
     assert "Traceback" not in err
     assert "dataset folder not found" in err and "batch_size" in err and "temprature" in err and "junk.pt" in err
     assert "records no training config; give --config" in err
+
+
+def test_strip_layout_and_batch_by_source_override_the_config(make_config, synthetic_data, tmp_path,
+                                                             capsys) -> None:
+    data = [DataSource(str(synthetic_data), "ps2"), DataSource(str(tmp_path / "psdet"), "psdet")]
+    config = make_config(data=data)
+    changed = apply_overrides(config, build_parser().parse_args(["--out", "o", "--strip-layout", "own_size"]))
+    assert [source.strip_layout for source in changed.data] == ["canvas", "own_size"]
+    assert changed.batches_by_source and not changed.batch_by_source
+    grouped = apply_overrides(config, build_parser().parse_args(["--out", "o", "--batch-by-source"]))
+    assert grouped.batch_by_source and [source.strip_layout for source in grouped.data] == ["canvas", "canvas"]
+    # Without a PSDet source the option would do nothing: one error line instead.
+    plain = write_config(tmp_path / "plain.yaml", make_config())
+    assert main(["--config", plain, "--data", str(synthetic_data), "--out", str(tmp_path / "o"),
+                 "--strip-layout", "own_size"]) == 2
+    assert "--strip-layout: the config's data has no PSDet source" in capsys.readouterr().err
