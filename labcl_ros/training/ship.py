@@ -22,7 +22,8 @@ def _data_record(train_config: dict[str, Any], trained_strips: dict[str, int] | 
         record = {key: source[key] for key in ("path", "format", "weight")}
         if source["format"] == "psdet":
             held_out = list(source.get("val_drives") or DEFAULT_VAL_DRIVES)
-            record.update(origin=PSDET_SOURCE, validation_drives=held_out)
+            record.update(origin=PSDET_SOURCE, validation_drives=held_out,
+                          strip_layout=source.get("strip_layout", "canvas"))
             if trained_strips:
                 record.update(training_drives=list(trained_strips), training_strips=trained_strips)
             else:

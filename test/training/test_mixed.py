@@ -325,3 +325,4 @@ def test_a_shipped_model_lists_the_psdet_drives_that_trained(make_config, synthe
     record = load_checkpoint(model).metadata["data"][1]
     assert record["training_drives"] == ["Open/drive_a_L"] and record["training_strips"] == {"Open/drive_a_L": 3}
     assert record["validation_drives"] == ["Grass/drive_c_L", "Curve/drive_d_R"]
+    assert record["strip_layout"] == "canvas"
