@@ -2,7 +2,8 @@
 # source (batch_by_source) instead of a mixture in each batch. On the layout comparison
 # (checkpoints/strip_layout/STATUS.md: 3,000 steps from scratch at 256 px, baseline loss, two
 # seeds) batches by source beat mixed batches on every test column in both seeds. Continues from
-# stage 7's last.pt, 8 epochs, 7 at 1e-4 then 1 at 1e-5.
+# stage 7's last.pt, 8 epochs, 7 at 1e-4 then 1 at 1e-5. Tried in the ninth session and not
+# shipped: 6 epochs moved nothing beyond noise (checkpoints/labcl_light_mixed/STATUS.md, Stage 8).
 #   labcl_train --config config/train_cpu_stage8.yaml --out runs/stage8 --threads 2 \
 #       --init checkpoints/labcl_light_mixed/last.pt   # stage 7's last.pt
 model:
