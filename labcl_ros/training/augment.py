@@ -140,7 +140,8 @@ def random_strip_view(image_rgb: np.ndarray, junctions: Junctions, out_size: tup
                       rng: np.random.Generator, config: AugmentConfig, colour: Photometric = photometric
                       ) -> tuple[np.ndarray, Junctions]:
     """One augmented view of a PSDet strip at its own size: out_size (width, height) is narrow, so
-    the strip keeps its long axis vertical (a half turn or none, which also swaps the car's side)
+    the strip keeps its long axis vertical (a half turn or none, which also swaps the car's side;
+    the half turn only where `rotation_deg` reaches 90)
     and one scale on both axes (a crop of the view's shape, `crop_scale` of the height squared;
     where it is wider than the strip, black fills the rest, as beside the car)."""
     source_size = (image_rgb.shape[1], image_rgb.shape[0])

@@ -167,7 +167,7 @@ class TrainConfig:
     batch_by_source: bool = False
 
     @property
-    def batches_by_source(self) -> bool:
+    def one_source_per_batch(self) -> bool:
         return self.batch_by_source or any(source.own_size for source in self.data)
 
     def validate(self) -> None:

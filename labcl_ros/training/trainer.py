@@ -200,7 +200,7 @@ class Trainer:
         weights = [source.weight for source in config.data] if len(sizes) == len(config.data) else [1.0] * len(sizes)
         draws = (config.steps_per_epoch * config.batch_size * context.world_size if config.steps_per_epoch
                  else sum(sizes))
-        group = config.batch_size * context.world_size if config.batches_by_source else 1
+        group = config.batch_size * context.world_size if config.one_source_per_batch else 1
         return MixedSampler(sizes, weights, draws, config.seed, context.rank, context.world_size, group)
 
     def _initialise(self, path: str | Path) -> None:

@@ -106,7 +106,7 @@ def test_strips_at_their_own_size_train_on_a_narrow_grid_in_batches_of_strips(ma
                                                                               strips: Path, tmp_path: Path) -> None:
     config = mixed_config(make_config, synthetic_data, strips, epochs=1)
     config.data[1] = dataclasses.replace(config.data[1], strip_layout="own_size", pseudo_directions=True)
-    assert config.batches_by_source and not mixed_config(make_config, synthetic_data, strips).batches_by_source
+    assert config.one_source_per_batch and not mixed_config(make_config, synthetic_data, strips).one_source_per_batch
     trainer = Trainer(config, None, tmp_path, progress=False, log=quiet)
     model = config.model
     width = strip_view_width(model)

@@ -140,7 +140,7 @@ def test_strip_layout_and_batch_by_source_override_the_config(make_config, synth
     config = make_config(data=data)
     changed = apply_overrides(config, build_parser().parse_args(["--out", "o", "--strip-layout", "own_size"]))
     assert [source.strip_layout for source in changed.data] == ["canvas", "own_size"]
-    assert changed.batches_by_source and not changed.batch_by_source
+    assert changed.one_source_per_batch and not changed.batch_by_source
     grouped = apply_overrides(config, build_parser().parse_args(["--out", "o", "--batch-by-source"]))
     assert grouped.batch_by_source and [source.strip_layout for source in grouped.data] == ["canvas", "canvas"]
     # Without a PSDet source the option would do nothing: one error line instead.
