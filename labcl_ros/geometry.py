@@ -26,6 +26,12 @@ def direction_to_pixels(direction: np.ndarray, image_size: tuple[int, int]) -> n
     return np.arctan2(np.sin(direction) * height, np.cos(direction) * width)
 
 
+def direction_from_pixels(angle: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """An angle in pixel space (atan2(dv, du)) as a direction in normalised space."""
+    width, height = image_size
+    return np.arctan2(np.sin(angle) / height, np.cos(angle) / width)
+
+
 def origin_pixel(config: GeometryConfig, image_size: tuple[int, int]) -> tuple[float, float]:
     width, height = image_size
     u0 = config.origin_u if config.origin_u >= 0 else width / 2.0

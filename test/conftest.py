@@ -1,6 +1,6 @@
 """Shared fixtures: a tiny checkpoint, the colcon-installed package, `ros2 run` resolution,
-the real PS2.0 samples, a forward pass the test holds (forward_gate.py), and an isolated DDS
-domain for the tests that talk over rclpy.
+the real PS2.0 samples, a forward pass the test holds (forward_gate.py), an isolated DDS domain
+for the tests that talk over rclpy, and rclpy nodes and child processes cleaned up after a test.
 
 The environment is set up at import time, before any test module imports torch or rclpy.
 """
@@ -49,6 +49,43 @@ _gate_spec = importlib.util.spec_from_file_location("labcl_forward_gate", Path(_
 _gate_module = importlib.util.module_from_spec(_gate_spec)
 _gate_spec.loader.exec_module(_gate_module)
 ForwardGate = _gate_module.ForwardGate
+
+
+@pytest.fixture
+def child_process() -> Iterator[Callable[..., subprocess.Popen]]:
+    """`subprocess.Popen`, with every process it started that still runs killed after the test."""
+    started: list[subprocess.Popen] = []
+
+    def start(*args, **kwargs) -> subprocess.Popen:
+        started.append(subprocess.Popen(*args, **kwargs))
+        return started[-1]
+
+    yield start
+    for process in started:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
+@pytest.fixture
+def ros_node() -> Iterator[Callable[[str], tuple]]:
+    """Makes an rclpy node in a context of its own: (node, context), destroyed and shut down after
+    the test. rclpy is imported here, so tests that never ask for a node never load it."""
+    import rclpy
+    from rclpy.context import Context
+
+    made = []
+
+    def make(name: str) -> tuple:
+        context = Context()
+        rclpy.init(context=context)
+        made.append((rclpy.create_node(name, context=context), context))
+        return made[-1]
+
+    yield make
+    for node, context in made:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
 
 
 def tiny_model_config_value() -> ModelConfig:

@@ -9,6 +9,7 @@ import pytest
 
 from labcl_ros.config import GeometryConfig
 from labcl_ros.geometry import (
+    direction_from_pixels,
     direction_to_pixels,
     origin_pixel,
     pixel_yaw_to_vehicle,
@@ -75,6 +76,12 @@ def test_normalised_to_pixels_and_anisotropic_directions() -> None:
     angle = direction_to_pixels(np.array([math.pi / 4]), (960, 480))
     assert angle[0] == pytest.approx(math.atan2(480, 960))
     np.testing.assert_allclose(direction_to_pixels(np.array([0.3, -2.0]), PS2), [0.3, -2.0])
+    # And back: pixel angles to normalised space on a narrow frame, and the round trip.
+    assert direction_from_pixels(np.array([math.atan2(480, 960)]), (960, 480))[0] == pytest.approx(math.pi / 4)
+    angles = np.array([0.0, 1.0, -2.5, math.pi])
+    np.testing.assert_allclose(direction_to_pixels(direction_from_pixels(angles, (192, 600)), (192, 600)),
+                               np.arctan2(np.sin(angles), np.cos(angles)), atol=1e-12)
+    assert np.isnan(direction_from_pixels(np.array([math.nan]), (192, 600))).all()
 
 
 def _corners(a: tuple[float, float], b: tuple[float, float], yaw: float, depth: float) -> np.ndarray:

@@ -33,6 +33,7 @@ import numpy as np
 
 from labcl_ros.data.dataset import IMAGE_SUFFIXES, ImageError, load_each, read_image
 from labcl_ros.data.labels import GroundTruth, LabelError
+from labcl_ros.geometry import direction_from_pixels
 from labcl_ros.structures import SHAPE_UNKNOWN, Junctions
 
 LOG = logging.getLogger(__name__)
@@ -248,32 +249,25 @@ def to_canvas(image_bgr: np.ndarray, points: np.ndarray, side: str, directions: 
     offset = strip_offset(side)
     canvas = np.zeros((CANVAS, CANVAS, 3), dtype=np.uint8)
     canvas[:, offset:offset + STRIP_WIDTH] = image_bgr
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    n = len(points)
-    junctions = Junctions(
-        x=(points[:, 0] + offset) / CANVAS,
-        y=points[:, 1] / CANVAS,
-        direction=np.full(n, math.nan) if directions is None else np.asarray(directions, dtype=np.float64),
-        shape=np.full(n, SHAPE_UNKNOWN),
-        score=np.ones(n),
-    )
-    return canvas, GroundTruth(junctions, np.zeros((0, 2), dtype=np.int64))
+    return canvas, _position_only(np.asarray(points, dtype=np.float64).reshape(-1, 2) + [offset, 0],
+                                  (CANVAS, CANVAS), directions)
 
 
 def strip_truth(points: np.ndarray, directions: np.ndarray | None = None) -> GroundTruth:
-    """The points as position-only ground truth normalised in the strip's own 192 x 600 frame,
-    for training at the strip's own size; `directions` (pixel angles, NaN where unknown) become
-    normalised-space angles there, as `Junctions.direction` holds them."""
+    """The points as position-only ground truth normalised in the strip's own 192 x 600 frame, for
+    training at the strip's own size; `directions` as for `to_canvas`."""
+    return _position_only(points, (STRIP_WIDTH, STRIP_HEIGHT), directions)
+
+
+def _position_only(points: np.ndarray, frame: tuple[int, int], directions: np.ndarray | None) -> GroundTruth:
+    """Points (u, v) of a frame (width, height) as normalised junctions of unknown shape, no slots;
+    directions are pixel angles (NaN where unknown), held in normalised space as `Junctions` holds them."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     n = len(points)
     pixel = np.full(n, math.nan) if directions is None else np.asarray(directions, dtype=np.float64)
-    junctions = Junctions(
-        x=points[:, 0] / STRIP_WIDTH,
-        y=points[:, 1] / STRIP_HEIGHT,
-        direction=np.arctan2(np.sin(pixel) / STRIP_HEIGHT, np.cos(pixel) / STRIP_WIDTH),
-        shape=np.full(n, SHAPE_UNKNOWN),
-        score=np.ones(n),
-    )
+    junctions = Junctions(x=points[:, 0] / frame[0], y=points[:, 1] / frame[1],
+                          direction=direction_from_pixels(pixel, frame), shape=np.full(n, SHAPE_UNKNOWN),
+                          score=np.ones(n))
     return GroundTruth(junctions, np.zeros((0, 2), dtype=np.int64))
 
 

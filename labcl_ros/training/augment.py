@@ -131,9 +131,8 @@ def random_view(image_rgb: np.ndarray, junctions: Junctions, out_size: int, rng:
     photometric part (swappable for the float form that `labcl_bench --train` times as today's)."""
     source_size = (image_rgb.shape[1], image_rgb.shape[0])
     angle = math.radians(rng.uniform(-config.rotation_deg, config.rotation_deg))
-    affine = view_affine(source_size, out_size, angle, random_crop(rng, source_size, config))
-    view = warp_image(image_rgb, affine, out_size)
-    return colour(view, rng, config), warp_junctions(junctions, affine, source_size, out_size)
+    crop = random_crop(rng, source_size, config)
+    return _warped_view(image_rgb, junctions, out_size, angle, crop, rng, config, colour)
 
 
 def random_strip_view(image_rgb: np.ndarray, junctions: Junctions, out_size: tuple[int, int],
@@ -141,17 +140,24 @@ def random_strip_view(image_rgb: np.ndarray, junctions: Junctions, out_size: tup
                       ) -> tuple[np.ndarray, Junctions]:
     """One augmented view of a PSDet strip at its own size: out_size (width, height) is narrow, so
     the strip keeps its long axis vertical (a half turn or none, which also swaps the car's side;
-    the half turn only where `rotation_deg` reaches 90)
-    and one scale on both axes (a crop of the view's shape, `crop_scale` of the height squared;
-    where it is wider than the strip, black fills the rest, as beside the car)."""
-    source_size = (image_rgb.shape[1], image_rgb.shape[0])
-    width, height = source_size
+    the half turn only where `rotation_deg` reaches 90) and one scale on both axes (a crop of the
+    view's shape, `crop_scale` of the height squared; where it is wider than the strip, black fills
+    the rest, as beside the car)."""
+    height, width = image_rgb.shape[:2]
     out_width, out_height = out_size
     crop_h = height * math.sqrt(rng.uniform(*config.crop_scale))
     crop_w = crop_h * out_width / out_height
     x0 = rng.uniform(min(0.0, width - crop_w), max(0.0, width - crop_w))
     y0 = rng.uniform(0.0, height - crop_h)
     angle = math.pi if config.rotation_deg >= 90.0 and rng.random() < 0.5 else 0.0
-    affine = view_affine(source_size, out_size, angle, (x0, y0, crop_w, crop_h))
+    return _warped_view(image_rgb, junctions, out_size, angle, (x0, y0, crop_w, crop_h), rng, config, colour)
+
+
+def _warped_view(image_rgb: np.ndarray, junctions: Junctions, out_size: Size, angle: float,
+                 crop: tuple[float, float, float, float], rng: np.random.Generator, config: AugmentConfig,
+                 colour: Photometric) -> tuple[np.ndarray, Junctions]:
+    """The rotated crop warped to the view, its photometry, and the junctions carried along."""
+    source_size = (image_rgb.shape[1], image_rgb.shape[0])
+    affine = view_affine(source_size, out_size, angle, crop)
     view = warp_image(image_rgb, affine, out_size)
     return colour(view, rng, config), warp_junctions(junctions, affine, source_size, out_size)

@@ -63,6 +63,12 @@ def view_size(item: LoadedSample, model: ModelConfig) -> tuple[int, int]:
     return width, model.input_size
 
 
+def view_grid(item: LoadedSample, model: ModelConfig) -> tuple[int, int]:
+    """(columns, rows) of the item's training grid."""
+    width, height = view_size(item, model)
+    return width // model.output_stride, height // model.output_stride
+
+
 @dataclass
 class DataSplits:
     train: list[LoadedSample]  # every source's images, source after source
@@ -234,8 +240,7 @@ def class_frequencies(samples: list[LoadedSample], model: ModelConfig) -> dict[s
     never seen is given one cell so log q stays finite)."""
     junction_cells = shaped_cells = l_cells = cells = 0
     for item in samples:
-        width, height = view_size(item, model)
-        grid = (width // model.output_stride, height // model.output_stride)
+        grid = view_grid(item, model)
         cells += grid[0] * grid[1]
         targets = make_grid_targets(item.truth.junctions, grid)
         mask = targets.junction > 0
@@ -280,7 +285,7 @@ class ViewDataset(Dataset):
         image = self.image(item)
         model = self.config.model
         width, height = view_size(item, model)
-        grid = (width // model.output_stride, height // model.output_stride)
+        grid = view_grid(item, model)
         images, targets = [], []
         for _ in range(self.views):
             if item.own_size:

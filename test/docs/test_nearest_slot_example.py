@@ -14,9 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from builtin_interfaces.msg import Time
-from rclpy.context import Context
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import PointCloud2
@@ -70,35 +68,26 @@ def test_no_slot() -> None:
     assert example.nearest_slot(parking_slot_cloud(empty, DetectorConfig(), HEADER)) is None
 
 
-def test_the_example_runs_as_a_node() -> None:
+def test_the_example_runs_as_a_node(child_process, ros_node) -> None:
     """The file as a user runs it, in its own process, reading a cloud published over DDS."""
     config = DetectorConfig()
     cloud = parking_slot_cloud(_scene(config), config, HEADER)
-    process = subprocess.Popen([sys.executable, str(EXAMPLE), "--ros-args", "-r", "parking_slots:=/example_slots"],
-                               stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=dict(os.environ))
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("labcl_test_slot_publisher", context=context)
+    process = child_process([sys.executable, str(EXAMPLE), "--ros-args", "-r", "parking_slots:=/example_slots"],
+                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=dict(os.environ))
+    node, _ = ros_node("labcl_test_slot_publisher")
     lines: list[str] = []
-    try:
-        publisher = node.create_publisher(PointCloud2, "/example_slots", QoSProfile(depth=5))
-        selector = selectors.DefaultSelector()
-        selector.register(process.stderr, selectors.EVENT_READ)
-        deadline = time.monotonic() + DEADLINE_S
-        while not any("nearest:" in line for line in lines):
-            assert time.monotonic() < deadline and process.poll() is None, "".join(lines)
-            if publisher.get_subscription_count() > 0:
-                publisher.publish(cloud)  # again until it is heard: matching is not instant on both sides
-            if selector.select(timeout=0.5):
-                lines.append(process.stderr.readline())
-        process.send_signal(signal.SIGINT)
-        assert process.wait(timeout=DEADLINE_S) == 0
-    finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
+    publisher = node.create_publisher(PointCloud2, "/example_slots", QoSProfile(depth=5))
+    selector = selectors.DefaultSelector()
+    selector.register(process.stderr, selectors.EVENT_READ)
+    deadline = time.monotonic() + DEADLINE_S
+    while not any("nearest:" in line for line in lines):
+        assert time.monotonic() < deadline and process.poll() is None, "".join(lines)
+        if publisher.get_subscription_count() > 0:
+            publisher.publish(cloud)  # again until it is heard: matching is not instant on both sides
+        if selector.select(timeout=0.5):
+            lines.append(process.stderr.readline())
+    process.send_signal(signal.SIGINT)
+    assert process.wait(timeout=DEADLINE_S) == 0
     (line,) = [line for line in lines if "nearest:" in line][:1]
     assert "perpendicular slot at (3.50, 0.00) m, heading in 0 deg, 3.00 m wide, 5.00 m deep" in line
     assert "in base_link at 7.000000250" in line

@@ -10,8 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, PointCloud2
@@ -36,79 +34,71 @@ def _frame(index: int) -> Image:
 
 @pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_installed_node_answers_and_stops_on_signal(colcon_install: Path, installed_env: dict, ros2_run_command,
-                                                    tiny_checkpoint: Path, stop_signal: int) -> None:
+                                                    tiny_checkpoint: Path, stop_signal: int, child_process,
+                                                    ros_node) -> None:
     params_file = colcon_install / "share" / "labcl_ros" / "config" / "labcl.yaml"
     command = ros2_run_command(
         colcon_install, "labcl_node", "--ros-args", "--params-file", str(params_file),
         "-p", f"model_path:={tiny_checkpoint}", "-p", "device:=cpu", "-p", "decode.score_threshold:=0.0",
         "-r", "image:=/test_camera/image")
-    process = subprocess.Popen(command, env=installed_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("labcl_process_test", context=context)
-    try:
-        answers: dict[int, PointCloud2] = {}
-        node.create_subscription(PointCloud2, "junctions", lambda m: answers.setdefault(m.header.stamp.sec, m),
-                                 QoSProfile(depth=10))
-        publisher = node.create_publisher(Image, "/test_camera/image", QoSProfile(depth=5))
+    process = child_process(command, env=installed_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    node, context = ros_node("labcl_process_test")
+    answers: dict[int, PointCloud2] = {}
+    node.create_subscription(PointCloud2, "junctions", lambda m: answers.setdefault(m.header.stamp.sec, m),
+                             QoSProfile(depth=10))
+    publisher = node.create_publisher(Image, "/test_camera/image", QoSProfile(depth=5))
 
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
 
-        def spin_until(condition, seconds: float) -> bool:
-            deadline = time.monotonic() + seconds
-            while not condition():
-                assert process.poll() is None, f"labcl_node exited early: {process.communicate()[1]}"
-                if time.monotonic() > deadline:
-                    return False
-                executor.spin_once(timeout_sec=0.05)
-            return True
+    def spin_until(condition, seconds: float) -> bool:
+        deadline = time.monotonic() + seconds
+        while not condition():
+            assert process.poll() is None, f"labcl_node exited early: {process.communicate()[1]}"
+            if time.monotonic() > deadline:
+                return False
+            executor.spin_once(timeout_sec=0.05)
+        return True
 
-        index = 0
+    index = 0
 
-        def publish_until_answered() -> None:
-            """A new frame every half second until one of them is answered."""
-            nonlocal index
-            first, started = index, time.monotonic()
-            while True:
-                publisher.publish(_frame(index))
-                index += 1
-                if spin_until(lambda: any(stamp >= 500 + first for stamp in answers), 0.5):
-                    return
-                assert time.monotonic() - started < DEADLINE_S, "labcl_node never answered"
-
-        def subscribed_reliable() -> bool:
-            return any(info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
-                       for info in node.get_subscriptions_info_by_topic(publisher.topic_name))
-
-        # The node may answer on its first (best-effort) subscription, then resubscribe reliable to
-        # follow us, losing a frame sent meanwhile: once an answer has come through the reliable
-        # subscription, none is lost.
-        publish_until_answered()
-        assert spin_until(subscribed_reliable, DEADLINE_S), "labcl_node did not follow our reliable publisher"
-        publish_until_answered()
-        for _ in range(2):
+    def publish_until_answered() -> None:
+        """A new frame every half second until one of them is answered."""
+        nonlocal index
+        first, started = index, time.monotonic()
+        while True:
             publisher.publish(_frame(index))
-            assert spin_until(lambda i=index: 500 + i in answers, DEADLINE_S), f"frame {index} not answered"
             index += 1
-        cloud = answers[500 + index - 1]
-        assert cloud.header.frame_id == "base_link" and cloud.width > 0  # every cell is a junction at 0.0
-        assert np.isfinite(cloud_points(cloud)["x"]).all()
+            if spin_until(lambda: any(stamp >= 500 + first for stamp in answers), 0.5):
+                return
+            assert time.monotonic() - started < DEADLINE_S, "labcl_node never answered"
 
-        process.send_signal(stop_signal)
-        try:
-            _, stderr = process.communicate(timeout=EXIT_WITHIN_S)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            raise AssertionError(f"labcl_node did not exit within {EXIT_WITHIN_S} s of {stop_signal!r}") from None
-        assert process.returncode == 0, stderr
-        assert "Traceback" not in stderr
-    finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
+    def subscribed_reliable() -> bool:
+        return any(info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                   for info in node.get_subscriptions_info_by_topic(publisher.topic_name))
+
+    # The node may answer on its first (best-effort) subscription, then resubscribe reliable to
+    # follow us, losing a frame sent meanwhile: once an answer has come through the reliable
+    # subscription, none is lost.
+    publish_until_answered()
+    assert spin_until(subscribed_reliable, DEADLINE_S), "labcl_node did not follow our reliable publisher"
+    publish_until_answered()
+    for _ in range(2):
+        publisher.publish(_frame(index))
+        assert spin_until(lambda i=index: 500 + i in answers, DEADLINE_S), f"frame {index} not answered"
+        index += 1
+    cloud = answers[500 + index - 1]
+    assert cloud.header.frame_id == "base_link" and cloud.width > 0  # every cell is a junction at 0.0
+    assert np.isfinite(cloud_points(cloud)["x"]).all()
+
+    process.send_signal(stop_signal)
+    try:
+        _, stderr = process.communicate(timeout=EXIT_WITHIN_S)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        raise AssertionError(f"labcl_node did not exit within {EXIT_WITHIN_S} s of {stop_signal!r}") from None
+    assert process.returncode == 0, stderr
+    assert "Traceback" not in stderr
 
 
 def test_installed_node_refuses_a_missing_model(colcon_install: Path, installed_env: dict, ros2_run_command,
