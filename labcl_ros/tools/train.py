@@ -72,6 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
                            help="how every PSDet source trains: in the 600 x 600 canvas or at the strip's own size")
     overrides.add_argument("--batch-by-source", action="store_true",
                            help="every batch from one source (implied by --strip-layout own_size)")
+    overrides.add_argument("--ema-decay", type=float,
+                           help="validate, keep and ship a moving average of the weights (0.998: ~500 steps)")
     switches = parser.add_argument_group("ablation switches")
     switches.add_argument("--baseline", action="store_true", help="no contrastive part at all (one view)")
     switches.add_argument("--no-hard-negatives", action="store_true", help="leave the hard-negative bank M_B out")
@@ -83,7 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def apply_overrides(config: TrainConfig, args: argparse.Namespace) -> TrainConfig:
     plain = {"epochs": args.epochs, "max_images": args.max_images, "max_val_images": args.max_val_images,
-             "batch_size": args.batch_size, "device": args.device, "seed": args.seed, "workers": args.workers}
+             "batch_size": args.batch_size, "device": args.device, "seed": args.seed, "workers": args.workers,
+             "ema_decay": args.ema_decay}
     config = dataclasses.replace(config, **{k: v for k, v in plain.items() if v is not None})
     if args.strip_layout is not None:
         if not any(source.format == "psdet" for source in config.data):

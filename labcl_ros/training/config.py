@@ -165,6 +165,9 @@ class TrainConfig:
     # Every batch from one source, drawn by the weights batch by batch. Implied when strips train
     # at their own size (their views are narrow and cannot be stacked with square ones).
     batch_by_source: bool = False
+    # Validate, keep as best.pt and ship an exponential moving average of the weights with this
+    # decay per step (labcl_ros.training.averaging; 0.998 averages over about 500 steps); 0: off.
+    ema_decay: float = 0.0
 
     @property
     def one_source_per_batch(self) -> bool:
@@ -181,6 +184,8 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "val_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ConfigError(f"ema_decay = {self.ema_decay} is outside [0, 1)")
         if self.workers < 0:
             raise ConfigError(f"workers must be >= 0, got {self.workers}")
         if not self.lr > 0:

@@ -51,6 +51,7 @@ def ship_model(checkpoint: str | Path, out: str | Path, threshold: float, name: 
         "train_config": train_config,
         "validation": meta.get("validation"),
         "epochs_completed": meta.get("epochs_completed"),
+        "weights": meta.get("weights", "as trained"),
         "from_checkpoint": str(checkpoint),
     }
     return save_checkpoint(out, source.model, metadata, inference_only=True, half=True)

@@ -1,10 +1,11 @@
 """The training loop: views, losses, Adam with step decays, validation, checkpoints, resume.
 
 A checkpoint's `training_state` holds the optimiser, the epoch and step reached, the banks, the
-running sums of the epoch, the history and the random states, all as tensors, numbers, strings,
-lists and dicts (it loads with `torch.load(weights_only=True)`). Every augmentation and every
-sampled anchor is drawn from generators seeded by (seed, epoch, image or step), so a resumed
-run, even one stopped mid-epoch, continues exactly as the uninterrupted run would have.
+running sums of the epoch, the history, the random states and, with `ema_decay`, the moving
+average of the weights, all as tensors, numbers, strings, lists and dicts (it loads with
+`torch.load(weights_only=True)`). Every augmentation and every sampled anchor is drawn from
+generators seeded by (seed, epoch, image or step), so a resumed run, even one stopped mid-epoch,
+continues exactly as the uninterrupted run would have.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from labcl_ros.data.dataset import summarise_skipped
 from labcl_ros.detector import resolve_device
 from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
 from labcl_ros.model.network import TRAINING_ONLY_PREFIXES, LaBCLNet
+from labcl_ros.training.averaging import WeightAverage
 from labcl_ros.training.config import TrainConfig
 from labcl_ros.training.data import (
     TARGET_NAMES,
@@ -179,6 +181,8 @@ class Trainer:
         self.sums: dict[str, float] = {}
         self.history: list[dict[str, Any]] = []
         self.best_score = -1.0
+        # Created after --init, so that a fine-tuning run averages from its starting model.
+        self.average = WeightAverage(self.model, config.ema_decay) if config.ema_decay else None
         if checkpoint is not None:
             self._restore(checkpoint.model, checkpoint.training_state)
             self.log(f"resumed from {resume} at epoch {self.epoch + 1}, step {self.step}")
@@ -244,9 +248,10 @@ class Trainer:
             "history": list(self.history),
             "best_score": self.best_score,
             "rng": rng_state(),
+            **({"average": self.average.state_dict()} if self.average is not None else {}),
         }
 
-    def metadata(self) -> dict[str, Any]:
+    def metadata(self, averaged: bool = False) -> dict[str, Any]:
         return {
             "class_frequencies": self.frequencies,
             "train_config": self.config.to_dict(),
@@ -259,11 +264,21 @@ class Trainer:
             "psdet_training_directions": strip_directions(self.splits.train),
             "val_images": len(self.splits.val),
             "val_source": self.splits.val_source,
+            "weights": (f"exponential moving average (decay {self.config.ema_decay:g}, {self.average.updates} steps)"
+                        if averaged and self.average is not None else "as trained"),
         }
+
+    @property
+    def scored_model(self) -> LaBCLNet:
+        """The weights that validate, become best.pt and ship: the average when there is one."""
+        return self.average.model if self.average is not None else self.model
 
     def save(self, name: str) -> Path | None:
         if not self.context.is_main:
             return None
+        if name == BEST and self.average is not None:
+            # The averaged weights alone: for shipping, --init and evaluation; a run resumes from last.pt.
+            return save_checkpoint(self.out_dir / name, self.average.model, self.metadata(averaged=True))
         return save_checkpoint(self.out_dir / name, self.model, self.metadata(), self.training_state())
 
     def _restore(self, model: LaBCLNet, state: dict[str, Any]) -> None:
@@ -277,6 +292,11 @@ class Trainer:
         self.history = list(state["history"])
         self.best_score = float(state["best_score"])
         set_rng_state(state["rng"])
+        if self.average is not None:
+            if "average" in state:
+                self.average.load_state_dict(state["average"])
+            else:  # a run that did not average until now starts its average at the resumed weights
+                self.average = WeightAverage(self.model, self.config.ema_decay)
 
     # -- the loop ---------------------------------------------------------------------------
 
@@ -364,6 +384,8 @@ class Trainer:
         self.optimizer.zero_grad(set_to_none=True)
         result.total.backward()
         self.optimizer.step()
+        if self.average is not None:
+            self.average.update(self.model)
         return result.parts, float(result.total.detach())
 
     def _end_epoch(self, seconds: float) -> None:
@@ -374,13 +396,11 @@ class Trainer:
         validate_now = (epoch + 1) % self.config.val_every == 0 or epoch + 1 == self.config.epochs
         improved = False
         if self.context.is_main and validate_now and (self.splits.val or self.splits.val_strips):
-            metrics: dict[str, Any] = {}
-            if self.splits.val:
-                metrics.update(validate(self.model, self.splits.val, self.device, self.config.batch_size))
-            if self.splits.val_strips:
-                metrics.update(validate_strips(self.model, self.splits.val_strips, self.device, self.config.batch_size))
-            row.update(metrics)
+            metrics = self._validate(self.scored_model)
             score = selection_score(metrics)
+            row.update(metrics, score=score)
+            if self.average is not None:  # the weights as trained, beside their average
+                row["raw_score"] = selection_score(self._validate(self.model))
             improved = score > self.best_score
             if improved:
                 self.best_score = score
@@ -395,6 +415,14 @@ class Trainer:
             if self.epoch == self.config.epochs or time.monotonic() - self._last_plot >= PLOT_INTERVAL_S:
                 self.plot()
         barrier(self.context)
+
+    def _validate(self, model: LaBCLNet) -> dict[str, Any]:
+        metrics: dict[str, Any] = {}
+        if self.splits.val:
+            metrics.update(validate(model, self.splits.val, self.device, self.config.batch_size))
+        if self.splits.val_strips:
+            metrics.update(validate_strips(model, self.splits.val_strips, self.device, self.config.batch_size))
+        return metrics
 
     def plot(self) -> None:
         if self.context.is_main and self.history:
@@ -412,6 +440,8 @@ class Trainer:
             parts.append(f"slots P {fmt(row['slot_precision'])} R {fmt(row['slot_recall'])}")
         if "strip_precision" in row:
             parts.append(f"PSDet positions P {fmt(row['strip_precision'])} R {fmt(row['strip_recall'])}")
+        if "raw_score" in row:
+            parts.append(f"score {fmt(row['score'])} averaged, {fmt(row['raw_score'])} as trained")
         return " | ".join(parts + [f"{row['seconds']:.0f} s"])
 
     # -- Ctrl-C -----------------------------------------------------------------------------

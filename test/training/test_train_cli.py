@@ -8,6 +8,7 @@ import torch
 import yaml
 
 from labcl_ros.model.checkpoint import load_checkpoint
+from labcl_ros.model.network import TRAINING_ONLY_PREFIXES
 from labcl_ros.tools.train import apply_overrides, build_parser, main
 from labcl_ros.training.config import DataSource
 from labcl_ros.training.trainer import Trainer
@@ -148,3 +149,23 @@ def test_strip_layout_and_batch_by_source_override_the_config(make_config, synth
     assert main(["--config", plain, "--data", str(synthetic_data), "--out", str(tmp_path / "o"),
                  "--strip-layout", "own_size"]) == 2
     assert "--strip-layout: the config's data has no PSDet source" in capsys.readouterr().err
+
+
+def test_ema_decay_trains_an_average_that_ships(make_config, synthetic_data, tmp_path, capsys) -> None:
+    config = write_config(tmp_path / "tiny.yaml", make_config(epochs=1, max_images=2))
+    run = tmp_path / "run"
+    assert main(["--config", config, "--data", str(synthetic_data), "--out", str(run), "--no-progress",
+                 "--ema-decay", "0.9"]) == 0
+    assert load_checkpoint(run / "last.pt").metadata["train_config"]["ema_decay"] == 0.9
+    model = tmp_path / "shipped.pt"
+    assert main(["--ship", str(run / "best.pt"), "--out", str(model), "--threshold", "0.9"]) == 0
+    best, shipped = load_checkpoint(run / "best.pt"), load_checkpoint(model)
+    average = load_checkpoint(run / "last.pt").training_state["average"]["weights"]  # one epoch: best is last
+    for name, tensor in best.model.state_dict().items():
+        assert torch.equal(tensor, average[name]), name
+    assert shipped.metadata["weights"] == best.metadata["weights"] == "exponential moving average (decay 0.9, 1 steps)"
+    for name, tensor in shipped.model.state_dict().items():
+        if not name.startswith(TRAINING_ONLY_PREFIXES):  # those start fresh in an inference-only file
+            torch.testing.assert_close(tensor, best.model.state_dict()[name], atol=2e-3, rtol=2e-3)  # float16
+    assert main(["--config", config, "--data", str(synthetic_data), "--out", str(run), "--ema-decay", "1.0"]) == 2
+    assert "ema_decay = 1.0 is outside [0, 1)" in capsys.readouterr().err
