@@ -3,13 +3,15 @@ labels carried along, then colour jitter, Gaussian blur and random erasing.
 
 Geometry is worked out in continuous pixel coordinates (pixel i spans [i, i + 1), so a label at
 normalised x lies at u = x * width, see `geometry`); cv2 samples at pixel centres, hence the
-half-pixel shifts. Junctions that leave the view are dropped.
+half-pixel shifts. Junctions that leave the view are dropped. A view keeps its affine, so that
+`labelled_cells` can tell which of its cells the source's labels speak for.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -22,6 +24,12 @@ LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 
 
 Size = int | tuple[int, int]  # a square view's side, or (width, height)
+
+
+class View(NamedTuple):
+    image: np.ndarray  # RGB uint8
+    junctions: Junctions  # normalised in the view
+    affine: np.ndarray  # 2 x 3, source pixels to view pixels (view_affine)
 
 
 def _width_height(size: Size) -> tuple[int, int]:
@@ -71,6 +79,29 @@ def warp_junctions(junctions: Junctions, affine: np.ndarray, source_size: tuple[
     moved = Junctions(x, y, direction, junctions.shape, junctions.score)
     inside = (x >= 0) & (x < 1) & (y >= 0) & (y < 1)
     return moved.select(np.nonzero(inside)[0])
+
+
+def labelled_cells(affine: np.ndarray, source_size: tuple[int, int], out_size: Size, grid: tuple[int, int],
+                   window: tuple[float, float, float, float]) -> np.ndarray:
+    """(rows, columns) float32 of a view's grid: 1 where the cell lies wholly inside the source's
+    label `window` (x0, y0, x1, y1, normalised in the source) or wholly off the source image (black
+    fill), 0 where it reaches into the band between them, where the labels are silent.
+
+    Each cell is mapped back to the source and bounded by the box of its four corners there."""
+    width, height = source_size
+    out_width, out_height = _width_height(out_size)
+    columns, rows = grid
+    inverse = cv2.invertAffineTransform(affine)
+    linear, shift = inverse[:, :2], inverse[:, 2]
+    cell = np.array([out_width / columns, out_height / rows])
+    u, v = np.meshgrid((np.arange(columns) + 0.5) * cell[0], (np.arange(rows) + 0.5) * cell[1])
+    cx, cy = (linear @ np.stack([u.ravel(), v.ravel()]) + shift[:, None]).reshape(2, rows, columns)
+    corners = linear @ (np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]]).T * (cell[:, None] / 2))
+    rx, ry = np.abs(corners).max(axis=1)
+    x0, y0, x1, y1 = window[0] * width, window[1] * height, window[2] * width, window[3] * height
+    inside = (cx - rx >= x0) & (cx + rx <= x1) & (cy - ry >= y0) & (cy + ry <= y1)
+    off_image = (cx + rx <= 0) | (cx - rx >= width) | (cy + ry <= 0) | (cy - ry >= height)
+    return (inside | off_image).astype(np.float32)
 
 
 def random_crop(rng: np.random.Generator, size: tuple[int, int], config: AugmentConfig
@@ -126,7 +157,7 @@ Photometric = Callable[[np.ndarray, np.random.Generator, AugmentConfig], np.ndar
 
 
 def random_view(image_rgb: np.ndarray, junctions: Junctions, out_size: int, rng: np.random.Generator,
-                config: AugmentConfig, colour: Photometric = photometric) -> tuple[np.ndarray, Junctions]:
+                config: AugmentConfig, colour: Photometric = photometric) -> View:
     """One augmented view (out_size x out_size RGB uint8) and its junctions; `colour` the
     photometric part (swappable for the float form that `labcl_bench --train` times as today's)."""
     source_size = (image_rgb.shape[1], image_rgb.shape[0])
@@ -137,7 +168,7 @@ def random_view(image_rgb: np.ndarray, junctions: Junctions, out_size: int, rng:
 
 def random_strip_view(image_rgb: np.ndarray, junctions: Junctions, out_size: tuple[int, int],
                       rng: np.random.Generator, config: AugmentConfig, colour: Photometric = photometric
-                      ) -> tuple[np.ndarray, Junctions]:
+                      ) -> View:
     """One augmented view of a PSDet strip at its own size: out_size (width, height) is narrow, so
     the strip keeps its long axis vertical (a half turn or none, which also swaps the car's side;
     the half turn only where `rotation_deg` reaches 90) and one scale on both axes (a crop of the
@@ -155,9 +186,9 @@ def random_strip_view(image_rgb: np.ndarray, junctions: Junctions, out_size: tup
 
 def _warped_view(image_rgb: np.ndarray, junctions: Junctions, out_size: Size, angle: float,
                  crop: tuple[float, float, float, float], rng: np.random.Generator, config: AugmentConfig,
-                 colour: Photometric) -> tuple[np.ndarray, Junctions]:
+                 colour: Photometric) -> View:
     """The rotated crop warped to the view, its photometry, and the junctions carried along."""
     source_size = (image_rgb.shape[1], image_rgb.shape[0])
     affine = view_affine(source_size, out_size, angle, crop)
     view = warp_image(image_rgb, affine, out_size)
-    return colour(view, rng, config), warp_junctions(junctions, affine, source_size, out_size)
+    return View(colour(view, rng, config), warp_junctions(junctions, affine, source_size, out_size), affine)

@@ -49,11 +49,11 @@ class MemoryBank:
         self.count = int(state["count"])
 
 
-def hard_negatives(z: torch.Tensor, junction_prob: torch.Tensor, is_junction: torch.Tensor,
+def hard_negatives(z: torch.Tensor, junction_prob: torch.Tensor, is_background: torch.Tensor,
                    fraction: float) -> torch.Tensor:
     """The `fraction` (rounded up) of background cells with the highest predicted junction
     probability, i.e. the largest prediction errors; z (N, D), probability and mask (N,)."""
-    background = torch.nonzero(~is_junction).flatten()
+    background = torch.nonzero(is_background).flatten()
     count = math.ceil(fraction * len(background))
     if count == 0:
         return z[:0]

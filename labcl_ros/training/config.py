@@ -109,6 +109,11 @@ class DataSource:
     # psdet: "canvas" trains a strip inside the 600 x 600 black canvas it is detected in; "own_size"
     # at its own size, a narrow view and grid (a third of the pixels), in batches of strips only.
     strip_layout: str = "canvas"
+    # ps2: the band along each edge, a fraction of the image, where the labels are silent: PS2.0
+    # and the synthetic scenes paint junctions there but label none within 40 px of 600 (0.0667).
+    # Cells of a view that reach into it, and hold no label, are left out of junction against
+    # background and of the contrastive anchors: unlabelled there is not background. 0: off.
+    unlabelled_border: float = 0.0
 
     @property
     def own_size(self) -> bool:
@@ -125,6 +130,11 @@ class DataSource:
                               f"{self.path} is {self.format}")
         if not self.weight > 0:
             raise ConfigError(f"data weight must be positive, got {self.weight} for {self.path}")
+        if not 0.0 <= self.unlabelled_border < 0.5:
+            raise ConfigError(f"data unlabelled_border must be in [0, 0.5), got {self.unlabelled_border} "
+                              f"for {self.path}")
+        if self.unlabelled_border and self.format != "ps2":
+            raise ConfigError(f"data unlabelled_border is for PS2.0-format labels; {self.path} is {self.format}")
         for name in ("max_images", "max_val_images"):
             value = getattr(self, name)
             if value is not None and value < 1:

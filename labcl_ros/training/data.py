@@ -35,7 +35,7 @@ from labcl_ros.data.psdet import (
 from labcl_ros.data.pseudo_labels import paint_directions, side_normal
 from labcl_ros.model.network import ModelConfig
 from labcl_ros.structures import SHAPE_L
-from labcl_ros.training.augment import photometric, random_strip_view, random_view
+from labcl_ros.training.augment import labelled_cells, photometric, random_strip_view, random_view
 from labcl_ros.training.config import DataSource, TrainConfig
 
 
@@ -49,6 +49,8 @@ class LoadedSample:
     # cached canvas (the rest of the canvas is black and rebuilt on use).
     band: int | None = None
     own_size: bool = False  # a PSDet strip cached and trained at its own size, not in a canvas
+    # (x0, y0, x1, y1), normalised: where the labels speak; outside it an unlabelled cell is unknown.
+    label_window: tuple[float, float, float, float] | None = None
 
 
 def strip_view_width(model: ModelConfig) -> int:
@@ -214,6 +216,10 @@ def _ps2_source(source: DataSource, config: TrainConfig, with_validation: bool
     side = round(config.model.input_size * config.cache_scale)
     train, bad = _load(samples, side, config.cache_images)
     skipped += bad
+    if source.unlabelled_border:
+        border = source.unlabelled_border
+        for item in train:
+            item.label_window = (border, border, 1.0 - border, 1.0 - border)
     # Validation images are always kept, at the network's input size as the Detector feeds them.
     val, bad = _load(val_samples if with_validation else [], config.model.input_size, True)
     skipped += bad
@@ -256,7 +262,7 @@ def class_frequencies(samples: list[LoadedSample], model: ModelConfig) -> dict[s
     return {"id": [1.0 - q_id, q_id], "shape": [1.0 - q_l, q_l]}
 
 
-TARGET_NAMES = ("junction", "shape", "offset", "direction", "shape_known", "direction_known")
+TARGET_NAMES = ("junction", "shape", "offset", "direction", "shape_known", "direction_known", "labelled")
 
 
 class ViewDataset(Dataset):
@@ -289,13 +295,17 @@ class ViewDataset(Dataset):
         images, targets = [], []
         for _ in range(self.views):
             if item.own_size:
-                view, junctions = random_strip_view(image, item.truth.junctions, (width, height), rng,
-                                                    self.config.augment, self.colour)
+                view = random_strip_view(image, item.truth.junctions, (width, height), rng, self.config.augment,
+                                         self.colour)
             else:
-                view, junctions = random_view(image, item.truth.junctions, width, rng, self.config.augment,
-                                              self.colour)
-            images.append(view)
-            targets.append(make_grid_targets(junctions, grid))
+                view = random_view(image, item.truth.junctions, width, rng, self.config.augment, self.colour)
+            target = make_grid_targets(view.junctions, grid)
+            if item.label_window is not None:
+                window = labelled_cells(view.affine, (image.shape[1], image.shape[0]), (width, height), grid,
+                                        item.label_window)
+                target.labelled = np.maximum(window, target.junction)  # a labelled junction always teaches
+            images.append(view.image)
+            targets.append(target)
         batch = {"images": torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2)}  # (V, 3, H, W) uint8 RGB
         for name in TARGET_NAMES:
             batch[name] = torch.from_numpy(np.stack([getattr(t, name) for t in targets]))

@@ -66,9 +66,10 @@ class Objective:
 
     def detection(self, out: dict[str, torch.Tensor], targets: dict[str, torch.Tensor], b: int
                   ) -> dict[str, torch.Tensor]:
-        """Every cell teaches junction vs background and every junction cell its offset; shape and
-        direction only where the label gives them (position-only labels mask them out)."""
+        """Every labelled cell teaches junction vs background and every junction cell its offset;
+        shape and direction only where the label gives them (position-only labels mask them out)."""
         is_junction = targets["junction"][:b].reshape(-1) > 0
+        labelled = targets["labelled"][:b].reshape(-1) > 0
         shape_known = is_junction & (targets["shape_known"][:b].reshape(-1) > 0)
         direction_known = is_junction & (targets["direction_known"][:b].reshape(-1) > 0)
         id_logits = _cells(out["id_logits"][:b])
@@ -76,7 +77,7 @@ class Objective:
         offset, direction = _cells(out["offset"][:b]), _cells(out["direction"][:b])
         return {
             "lc_sh": logit_compensated_ce(sh_logits, targets["shape"][:b].reshape(-1)[shape_known], self.log_q_sh),
-            "lc_id": logit_compensated_ce(id_logits, is_junction.long(), self.log_q_id),
+            "lc_id": logit_compensated_ce(id_logits[labelled], is_junction[labelled].long(), self.log_q_id),
             # Eq. 5 as two means, over the junction cells and over those with a direction: the same
             # as eq. 5 where every label has a direction.
             "reg": (regression_loss(offset[is_junction], _cells(targets["offset"][:b])[is_junction])
@@ -91,13 +92,15 @@ class Objective:
         labels = gather_with_grad(targets["junction"][b:].reshape(-1).long(), context)
         shapes = gather_with_grad(targets["shape"][b:].reshape(-1), context)
         shape_known = gather_with_grad(targets["shape_known"][b:].reshape(-1), context) > 0
+        labelled = gather_with_grad(targets["labelled"][b:].reshape(-1), context) > 0
         probability = torch.softmax(_cells(out["id_logits"][b:]).detach().float(), dim=1)[:, JUNCTION]
         probability = gather_with_grad(probability, context)
         is_junction = labels == JUNCTION
+        is_background = labelled & ~is_junction  # a cell in the unlabelled band is neither
 
-        anchors = torch.arange(len(labels), device=labels.device)
+        anchors = torch.nonzero(labelled).flatten()
         if config.background_anchors is not None:
-            background = torch.nonzero(~is_junction).flatten()
+            background = torch.nonzero(is_background).flatten()
             if len(background) > config.background_anchors:
                 pick = torch.randperm(len(background), generator=generator)[: config.background_anchors]
                 background = background[pick.to(background.device)]
@@ -119,7 +122,8 @@ class Objective:
 
         self.bank_junction.push(z_id[is_junction])
         if config.hard_negatives:
-            self.bank_hard.push(hard_negatives(z_id.detach(), probability, is_junction, config.hard_negative_fraction))
+            self.bank_hard.push(hard_negatives(z_id.detach(), probability, is_background,
+                                                  config.hard_negative_fraction))
         losses = {"cl_sh": cl_sh, "cl_id": cl_id}
         if config.further_attraction:
             losses["a_id"] = a_id

@@ -1,4 +1,5 @@
-"""Views carry their labels: a junction drawn on the image stays under its label after the warp."""
+"""Views carry their labels: a junction drawn on the image stays under its label after the warp, and
+the cells that reach into a band where the labels are silent are told apart."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from labcl_ros.data.psdet import strip_truth
 from labcl_ros.geometry import direction_to_pixels
 from labcl_ros.harness.reference_augment import photometric_reference
 from labcl_ros.structures import Junctions
-from labcl_ros.training.augment import photometric, random_strip_view, random_view
+from labcl_ros.training.augment import labelled_cells, photometric, random_strip_view, random_view, view_affine
 from labcl_ros.training.config import AugmentConfig
 
 GEOMETRY_ONLY = AugmentConfig(blur_prob=0.0, erase_prob=0.0, brightness=0.0, contrast=0.0, saturation=0.0,
@@ -40,7 +41,7 @@ def pixel(view: np.ndarray, u: float, v: float) -> np.ndarray:
 def test_junctions_and_directions_follow_the_image(seed: int) -> None:
     image, junctions = drawn_scene()
     size = 128
-    view, moved = random_view(image, junctions, size, np.random.default_rng(seed), GEOMETRY_ONLY)
+    view, moved, _ = random_view(image, junctions, size, np.random.default_rng(seed), GEOMETRY_ONLY)
     assert view.shape == (size, size, 3)
     assert np.all((moved.x >= 0) & (moved.x < 1) & (moved.y >= 0) & (moved.y < 1))
     assert len(moved) >= 1
@@ -77,7 +78,7 @@ def test_a_strip_view_keeps_its_own_shape_one_scale_and_its_labels() -> None:
     size = (48, 128)
     turns = set()
     for seed in range(12):
-        view, moved = random_strip_view(image, junctions, size, np.random.default_rng(seed), GEOMETRY_ONLY)
+        view, moved, _ = random_strip_view(image, junctions, size, np.random.default_rng(seed), GEOMETRY_ONLY)
         assert view.shape == (128, 48, 3)
         assert len(moved) >= 1
         pixel_directions = direction_to_pixels(moved.direction, size)
@@ -100,6 +101,32 @@ def test_junctions_leaving_the_view_are_dropped() -> None:
                            erase_prob=0.0, brightness=0.0, contrast=0.0, saturation=0.0)
     counts = {len(random_view(image, junctions, 64, np.random.default_rng(s), config)[1]) for s in range(20)}
     assert min(counts) < len(junctions)
+
+
+def test_labelled_cells_of_an_unwarped_view_are_the_cells_inside_the_window() -> None:
+    # A 100 px image seen whole on a 10 x 10 grid, labels silent within 15 px of each edge: cells
+    # 2 to 7 lie wholly inside [15, 85], cells 1 and 8 reach into the band, cells 0 and 9 too.
+    affine = view_affine((100, 100), 100, 0.0, (0.0, 0.0, 100.0, 100.0))
+    cells = labelled_cells(affine, (100, 100), 100, (10, 10), (0.15, 0.15, 0.85, 0.85))
+    inside = np.zeros(10, bool)
+    inside[2:8] = True
+    assert np.array_equal(cells, (inside[:, None] & inside[None, :]).astype(np.float32))
+
+
+def test_labelled_cells_off_the_image_are_background_and_follow_a_turn() -> None:
+    # The crop reaches 50 px past the right edge: its cells there are black fill, known background;
+    # the columns that cover the band (80 to 100 px) and the image's first 20 px are unknown.
+    affine = view_affine((100, 100), 150, 0.0, (0.0, 0.0, 150.0, 150.0))
+    cells = labelled_cells(affine, (100, 100), 150, (15, 15), (0.2, 0.2, 0.8, 0.8))
+    columns = cells[7]  # a middle row (70 to 80 px), inside the window vertically
+    assert columns.tolist() == [0, 0] + [1] * 6 + [0, 0] + [1] * 5
+    assert np.all(cells[10:] == 1)  # rows wholly below the image
+    # A quarter turn about the centre maps the window onto itself: the same cells, turned.
+    square = view_affine((100, 100), 100, 0.0, (0.0, 0.0, 100.0, 100.0))
+    turned = view_affine((100, 100), 100, math.pi / 2, (0.0, 0.0, 100.0, 100.0))
+    window = (0.12, 0.33, 0.88, 0.67)  # edges off the cell lines, symmetric about the centre
+    plain = labelled_cells(square, (100, 100), 100, (10, 10), window)
+    assert np.array_equal(labelled_cells(turned, (100, 100), 100, (10, 10), window), np.rot90(plain))
 
 
 def test_photometric_keeps_shape_and_type_and_changes_pixels() -> None:

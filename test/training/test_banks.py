@@ -57,7 +57,7 @@ def test_hard_negatives_are_the_top_two_percent_of_background_by_junction_probab
     probability = torch.rand(n, generator=torch.Generator().manual_seed(0))
     is_junction = torch.zeros(n, dtype=torch.bool)
     is_junction[torch.argsort(probability, descending=True)[:3]] = True  # the most confident cells are junctions
-    picked = hard_negatives(z, probability, is_junction, 0.02)
+    picked = hard_negatives(z, probability, ~is_junction, 0.02)
     background = torch.nonzero(~is_junction).flatten()
     expected = background[torch.argsort(probability[background], descending=True)[:4]]  # ceil(0.02 * 197) = 4
     assert picked[:, 0].long().tolist() == expected.tolist()
@@ -65,5 +65,5 @@ def test_hard_negatives_are_the_top_two_percent_of_background_by_junction_probab
 
 
 def test_hard_negatives_of_an_all_junction_batch_are_none() -> None:
-    picked = hard_negatives(torch.ones(5, 3), torch.rand(5), torch.ones(5, dtype=torch.bool), 0.02)
+    picked = hard_negatives(torch.ones(5, 3), torch.rand(5), torch.zeros(5, dtype=torch.bool), 0.02)
     assert picked.shape == (0, 3)

@@ -220,6 +220,32 @@ def test_cells_without_shape_or_direction_labels_give_those_losses_no_gradient(m
     assert torch.all(offset[unlabelled & detection_rows[:, None, None]] > 0)
 
 
+def test_cells_in_the_unlabelled_border_teach_neither_junction_nor_background(make_config, synthetic_data: Path,
+                                                                             tmp_path: Path) -> None:
+    config = make_config(data=[DataSource(str(synthetic_data), "ps2", unlabelled_border=0.2)])
+    trainer = Trainer(config, None, tmp_path, progress=False, log=quiet)
+    images, targets, b = _view_major(_batch(trainer))
+    labelled = targets["labelled"] > 0
+    assert (~labelled).any() and labelled.any()
+    assert torch.all(labelled[targets["junction"] > 0])  # a labelled junction always teaches
+    out = trainer.model(images, contrastive=True)
+    leaves = {name: out[name].detach().requires_grad_() for name in ("id_logits", "z_id")}
+    out.update(leaves)
+    objective = trainer.objective
+    losses = {**objective.detection(out, targets, b), **objective.contrastive(out, targets, b, None)}
+    id_grad, z_grad = (g.permute(0, 2, 3, 1).abs().sum(-1) for g in torch.autograd.grad(
+        [losses["lc_id"], losses["cl_id"]], [leaves["id_logits"], leaves["z_id"]]))
+    detection_rows = (torch.arange(len(images)) < b)[:, None, None]
+    for grad, rows in ((id_grad, detection_rows), (z_grad, ~detection_rows)):
+        assert torch.all(grad[~labelled & rows] == 0)
+        assert torch.all(grad[labelled & rows] > 0)
+    # Off (the default), every cell is labelled.
+    plain = Trainer(make_config(), synthetic_data, tmp_path / "plain", progress=False, log=quiet)
+    assert torch.all(_view_major(_batch(plain))[1]["labelled"] == 1)
+    with pytest.raises(ConfigError, match="unlabelled_border is for PS2.0-format labels"):
+        DataSource("strips", "psdet", unlabelled_border=0.1).validate()
+
+
 def test_the_fast_step_matches_the_fp32_step_on_one_batch(make_config, synthetic_data: Path, tmp_path: Path) -> None:
     """bf16 autocast and bf16 similarity inputs against fp32 on a freshly initialised network: the
     loss within 2 % and each part within 5 %; the whole gradient at cosine >= 0.94 and within 10 %
