@@ -8,6 +8,11 @@ within it with the direction right but the other shape, or all of that right but
 label (one to one). Each false detection is classed by its nearest label in the same way: none
 within two match distances, one between one and two, or one within the match distance (wrong
 direction or shape, or the label already taken).
+
+The misses are also counted by the label's distance from the nearest image border (under 60 px,
+60 to 100 px, 100 px and more, at 600 px): PS2.0 labels no junction within 40 px of the border
+though junctions are painted there, and a model that learned those cells as background shows it
+as misses that grow towards the edge.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from labcl_ros.slots.rules import angle_diff
 from labcl_ros.structures import Junctions
 
 NEAR_FACTOR = 2.0  # "near" reaches this many match distances
+BORDER_BANDS_PX = (60.0, 100.0)  # edges of the border-distance bands, in pixels of a 600 px image
 
 
 @dataclass
@@ -34,6 +40,13 @@ class JunctionErrors:
     false_no_label_near: int = 0  # no label within two match distances
     false_misplaced: int = 0  # the nearest label one to two match distances away
     false_at_a_label: int = 0  # within the match distance of a label: wrong direction or shape, or taken
+    # Labels and misses by the label's distance from the nearest border (BORDER_BANDS_PX).
+    border_under_60px_labels: int = 0
+    border_under_60px_missed: int = 0
+    border_60_to_100px_labels: int = 0
+    border_60_to_100px_missed: int = 0
+    border_over_100px_labels: int = 0
+    border_over_100px_missed: int = 0
 
     def __add__(self, other: JunctionErrors) -> JunctionErrors:
         return JunctionErrors(*(a + b for a, b in zip(dataclasses.astuple(self), dataclasses.astuple(other))))
@@ -60,6 +73,11 @@ def junction_errors(predicted: Junctions, labelled: Junctions, match: MatchResul
     errors = JunctionErrors()
 
     missed = ~matched_labels
+    band = border_band(labelled)
+    (errors.border_under_60px_labels, errors.border_60_to_100px_labels,
+     errors.border_over_100px_labels) = (int(n) for n in np.bincount(band, minlength=3))
+    (errors.border_under_60px_missed, errors.border_60_to_100px_missed,
+     errors.border_over_100px_missed) = (int(n) for n in np.bincount(band[missed], minlength=3))
     if missed.any():
         if squared.shape[0] == 0:
             errors.missed_not_found = int(missed.sum())
@@ -88,8 +106,14 @@ def junction_errors(predicted: Junctions, labelled: Junctions, match: MatchResul
     return errors
 
 
+def border_band(junctions: Junctions) -> np.ndarray:
+    """Each junction's border-distance band: 0, 1 or 2 for under, between and over BORDER_BANDS_PX."""
+    distance = np.minimum.reduce([junctions.x, junctions.y, 1.0 - junctions.x, 1.0 - junctions.y]) * 600.0
+    return np.searchsorted(np.asarray(BORDER_BANDS_PX), distance, side="right")
+
+
 def format_errors(errors: JunctionErrors, config: EvalConfig, image_px: float = 600.0) -> str:
-    """Two lines for the report; distances in pixels of an `image_px` image."""
+    """Three lines for the report; match distances in pixels of an `image_px` image."""
     match_px = float(np.sqrt(config.max_squared_distance)) * image_px
     near_px = match_px * NEAR_FACTOR
     return (f"missed junctions {errors.missed}: {errors.missed_not_found} with no detection within {near_px:.0f} px, "
@@ -98,4 +122,10 @@ def format_errors(errors: JunctionErrors, config: EvalConfig, image_px: float = 
             f"{errors.missed_taken} whose detection matched another label\n"
             f"false junctions {errors.false}: {errors.false_no_label_near} with no label within {near_px:.0f} px, "
             f"{errors.false_misplaced} {match_px:.0f} to {near_px:.0f} px from one, "
-            f"{errors.false_at_a_label} at a label (direction, shape, or the label taken)")
+            f"{errors.false_at_a_label} at a label (direction, shape, or the label taken)\n"
+            f"missed by distance from the border: "
+            + ", ".join(f"{name} {missed} of {labels}" + (f" ({100 * missed / labels:.1f} %)" if labels else "")
+                        for name, labels, missed in (
+                            ("under 60 px", errors.border_under_60px_labels, errors.border_under_60px_missed),
+                            ("60 to 100 px", errors.border_60_to_100px_labels, errors.border_60_to_100px_missed),
+                            ("100 px and more", errors.border_over_100px_labels, errors.border_over_100px_missed))))

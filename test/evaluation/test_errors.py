@@ -63,7 +63,7 @@ def test_two_labels_within_reach_of_one_detection_leave_one_taken() -> None:
 def test_empty_sides_and_the_sum() -> None:
     nothing = errors(junctions([]), junctions([(100, 100, 0, SHAPE_T, 1)]))
     unlabelled = errors(junctions([(100, 100, 0, SHAPE_T, 0.9)]), junctions([]))
-    assert nothing == JunctionErrors(missed_not_found=1)
+    assert nothing == JunctionErrors(missed_not_found=1, border_over_100px_labels=1, border_over_100px_missed=1)
     assert unlabelled == JunctionErrors(false_no_label_near=1)
     total = nothing + unlabelled
     assert (total.missed, total.false) == (1, 1)
@@ -75,3 +75,23 @@ def test_the_report_names_the_distances_of_the_config() -> None:
     text = format_errors(JunctionErrors(missed_misplaced=2, false_at_a_label=1), wide)
     assert "missed junctions 2:" in text and "2 found 15 to 30 px away" in text
     assert "false junctions 1:" in text and "1 at a label" in text
+
+
+def test_misses_are_counted_by_the_labels_distance_from_the_border() -> None:
+    labelled = junctions([
+        (45, 300, 0, SHAPE_T, 1),  # 45 px from the left border: missed
+        (300, 550, 0, SHAPE_T, 1),  # 50 px from the bottom: found
+        (300, 80, 0, SHAPE_T, 1),  # 80 px from the top: missed
+        (300, 300, 0, SHAPE_T, 1),  # the middle: found
+        (100, 300, 0, SHAPE_T, 1),  # exactly 100 px: the outer band, missed
+    ])
+    predicted = junctions([(300, 550, 0, SHAPE_T, 0.9), (300, 300, 0, SHAPE_T, 0.9)])
+    found = errors(predicted, labelled)
+    assert (found.border_under_60px_labels, found.border_under_60px_missed) == (2, 1)
+    assert (found.border_60_to_100px_labels, found.border_60_to_100px_missed) == (1, 1)
+    assert (found.border_over_100px_labels, found.border_over_100px_missed) == (2, 1)
+    assert found.missed == 3
+    text = format_errors(found, CONFIG)
+    assert "missed by distance from the border: under 60 px 1 of 2 (50.0 %), 60 to 100 px 1 of 1 (100.0 %)" in text
+    assert "100 px and more 1 of 2 (50.0 %)" in text
+    assert "60 to 100 px 0 of 0," in format_errors(JunctionErrors(), CONFIG)
