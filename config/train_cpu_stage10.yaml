@@ -2,8 +2,9 @@
 # average of the weights) with the synthetic scenes' unlabelled border left out of junction against
 # background: PS2.0 and the synthetic scenes label no junction within 40 px of the 600 px border,
 # though junctions are painted there, so until now the cells there taught "background" over painted
-# junctions. The shipped model misses 29 % of the synthetic test junctions 40 to 60 px from the
-# border against 4 % of those over 100 px in (runs/analyse_misses.py in the eleventh session's note).
+# junctions. The shipped model misses 30.9 % of the synthetic test junctions under 60 px from the
+# border against 5.8 % of those 100 px or more in (labcl_eval --data data_synth_test, the line
+# "missed by distance from the border").
 # From stage 7's last.pt, 8 epochs, 7 at 1e-4 then 1 at 1e-5, a fresh seed.
 #   labcl_train --config config/train_cpu_stage10.yaml --out runs/stage10 --threads 2 \
 #       --init checkpoints/labcl_light_mixed/last.pt   # stage 7's last.pt

@@ -246,6 +246,29 @@ def test_cells_in_the_unlabelled_border_teach_neither_junction_nor_background(ma
         DataSource("strips", "psdet", unlabelled_border=0.1).validate()
 
 
+def test_hard_negatives_never_come_from_the_unlabelled_border(make_config, synthetic_data: Path,
+                                                              tmp_path: Path) -> None:
+    """The band's cells are made the most confident junctions of the batch, so hard negative
+    sampling over every non-junction cell would pick them all; the bank takes labelled background."""
+    config = make_config(data=[DataSource(str(synthetic_data), "ps2", unlabelled_border=0.2)])
+    trainer = Trainer(config, None, tmp_path, progress=False, log=quiet)
+    images, targets, b = _view_major(_batch(trainer))
+    with torch.no_grad():
+        out = trainer.model(images, contrastive=True)
+    band = (targets["labelled"] == 0)[:, None].expand_as(out["id_logits"]).clone()
+    band[:, 0] = False  # raise the junction logit (channel 1) of the band's cells only
+    out["id_logits"] = torch.where(band, torch.full_like(out["id_logits"], 50.0), out["id_logits"])
+    objective = trainer.objective
+    objective.contrastive(out, targets, b, None)
+    banked = objective.bank_hard.entries()
+    assert len(banked) > 0
+    z = torch.nn.functional.normalize(out["z_id"][b:].permute(0, 2, 3, 1).reshape(-1, banked.shape[1]), dim=1)
+    labelled = targets["labelled"][b:].reshape(-1) > 0
+    background = labelled & (targets["junction"][b:].reshape(-1) == 0)
+    nearest = torch.cdist(banked, z).argmin(dim=1)
+    assert torch.all(background[nearest])
+
+
 def test_the_fast_step_matches_the_fp32_step_on_one_batch(make_config, synthetic_data: Path, tmp_path: Path) -> None:
     """bf16 autocast and bf16 similarity inputs against fp32 on a freshly initialised network: the
     loss within 2 % and each part within 5 %; the whole gradient at cosine >= 0.94 and within 10 %
