@@ -257,6 +257,9 @@ class Trainer:
             "train_config": self.config.to_dict(),
             "epochs_completed": self.epoch,
             "validation": self.history[-1] if self.history else None,
+            # With averaging the row's figures are the average's, also in last.pt, which holds the
+            # weights as trained: their own selection score is the row's raw_score.
+            "validation_weights": "exponential moving average" if self.average is not None else "as trained",
             "data": self.data_description,
             "init": self.init_from,
             "train_images": len(self.splits.train),

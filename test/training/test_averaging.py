@@ -47,6 +47,7 @@ def test_training_validates_and_keeps_the_average_and_resumes_it_exactly(make_co
 
     last = load_checkpoint(tmp_path / "straight" / "last.pt")
     assert last.metadata["weights"] == "as trained"
+    assert last.metadata["validation_weights"] == "exponential moving average"
     for name, tensor in last.model.state_dict().items():
         assert torch.equal(tensor, trained[name]), name
     best = load_checkpoint(tmp_path / "straight" / "best.pt")
