@@ -123,7 +123,7 @@ class Objective:
         self.bank_junction.push(z_id[is_junction])
         if config.hard_negatives:
             self.bank_hard.push(hard_negatives(z_id.detach(), probability, is_background,
-                                                  config.hard_negative_fraction))
+                                               config.hard_negative_fraction))
         losses = {"cl_sh": cl_sh, "cl_id": cl_id}
         if config.further_attraction:
             losses["a_id"] = a_id
