@@ -22,12 +22,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from labcl_ros.data.labels import PS2_IMAGE_SIZE
 from labcl_ros.evaluation.matching import EvalConfig, MatchResult, junction_match_matrix
 from labcl_ros.slots.rules import angle_diff
 from labcl_ros.structures import Junctions
 
 NEAR_FACTOR = 2.0  # "near" reaches this many match distances
-BORDER_BANDS_PX = (60.0, 100.0)  # edges of the border-distance bands, in pixels of a 600 px image
+# Edges of the border-distance bands in pixels of a 600 px image; the border_* fields name them.
+BORDER_BANDS_PX = (60.0, 100.0)
+BORDER_BAND_NAMES = (f"under {BORDER_BANDS_PX[0]:.0f} px", f"{BORDER_BANDS_PX[0]:.0f} to {BORDER_BANDS_PX[1]:.0f} px",
+                     f"{BORDER_BANDS_PX[1]:.0f} px and more")
 
 
 @dataclass
@@ -50,6 +54,13 @@ class JunctionErrors:
 
     def __add__(self, other: JunctionErrors) -> JunctionErrors:
         return JunctionErrors(*(a + b for a, b in zip(dataclasses.astuple(self), dataclasses.astuple(other))))
+
+    @property
+    def by_border(self) -> tuple[tuple[int, int], tuple[int, int], tuple[int, int]]:
+        """(labels, missed) of each border band, nearest the border first."""
+        return ((self.border_under_60px_labels, self.border_under_60px_missed),
+                (self.border_60_to_100px_labels, self.border_60_to_100px_missed),
+                (self.border_over_100px_labels, self.border_over_100px_missed))
 
     @property
     def missed(self) -> int:
@@ -108,7 +119,7 @@ def junction_errors(predicted: Junctions, labelled: Junctions, match: MatchResul
 
 def border_band(junctions: Junctions) -> np.ndarray:
     """Each junction's border-distance band: 0, 1 or 2 for under, between and over BORDER_BANDS_PX."""
-    distance = np.minimum.reduce([junctions.x, junctions.y, 1.0 - junctions.x, 1.0 - junctions.y]) * 600.0
+    distance = np.minimum.reduce([junctions.x, junctions.y, 1.0 - junctions.x, 1.0 - junctions.y]) * PS2_IMAGE_SIZE
     return np.searchsorted(np.asarray(BORDER_BANDS_PX), distance, side="right")
 
 
@@ -125,7 +136,4 @@ def format_errors(errors: JunctionErrors, config: EvalConfig, image_px: float = 
             f"{errors.false_at_a_label} at a label (direction, shape, or the label taken)\n"
             f"missed by distance from the border: "
             + ", ".join(f"{name} {missed} of {labels}" + (f" ({100 * missed / labels:.1f} %)" if labels else "")
-                        for name, labels, missed in (
-                            ("under 60 px", errors.border_under_60px_labels, errors.border_under_60px_missed),
-                            ("60 to 100 px", errors.border_60_to_100px_labels, errors.border_60_to_100px_missed),
-                            ("100 px and more", errors.border_over_100px_labels, errors.border_over_100px_missed))))
+                        for name, (labels, missed) in zip(BORDER_BAND_NAMES, errors.by_border)))
