@@ -55,7 +55,9 @@ def slot_configs(draw) -> SlotConfig:
         perpendicular_min_sq=perpendicular[0], perpendicular_max_sq=perpendicular[1],
         parallel_min_sq=parallel[0], parallel_max_sq=parallel[1], third_point_dot=draw(st.floats(-1.0, 1.0)),
         bridge_angle=draw(st.floats(0.0, math.pi)), separator_angle=draw(st.floats(0.0, math.pi)),
-        slanted_angle=draw(st.floats(0.0, math.pi / 2)), depth_perpendicular_m=draw(st.floats(0.0, 50.0)),
+        # Not 0: a slot whose separators are its normal deviates from it by exactly 0, which each path
+        # computes to within an ulp of 0, so at a threshold of 0 rounding alone would pick its kind.
+        slanted_angle=draw(st.floats(1e-9, math.pi / 2)), depth_perpendicular_m=draw(st.floats(0.0, 50.0)),
         depth_parallel_m=draw(st.floats(0.0, 50.0)), depth_slanted_m=draw(st.floats(0.0, 50.0)))
 
 
