@@ -105,13 +105,24 @@ class ResNet(nn.Module):
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
         return self.layer4(self.layer3(self.layer2(self.layer1(x))))
 
+    def start_as_identity(self, blocks: list[str]) -> None:
+        """Zero the last batch norm of each named block (such as "layer3.1"): its residual branch
+        then adds 0 and, its input being a ReLU's output already, the block passes it on unchanged."""
+        for name in blocks:
+            block = self.get_submodule(name)
+            last_norm = block.bn3 if isinstance(block, Bottleneck) else block.bn2
+            nn.init.zeros_(last_norm.weight)
+            nn.init.zeros_(last_norm.bias)
 
-# name: (block, layers, widths). "light" is our CPU backbone: a ResNet-10 at quarter width.
+
+# name: (block, layers, widths). "light" is our CPU backbone: a ResNet-10 at quarter width;
+# "light12" adds a second layer3 block (16 % more FLOPs at stride 16), grown from "light" by --init.
 BACKBONES: dict[str, tuple[type[BasicBlock] | type[Bottleneck], list[int], tuple[int, int, int, int]]] = {
     "resnet18": (BasicBlock, [2, 2, 2, 2], (64, 128, 256, 512)),
     "resnet34": (BasicBlock, [3, 4, 6, 3], (64, 128, 256, 512)),
     "resnet50": (Bottleneck, [3, 4, 6, 3], (64, 128, 256, 512)),
     "light": (BasicBlock, [1, 1, 1, 1], (24, 48, 96, 160)),
+    "light12": (BasicBlock, [1, 1, 2, 1], (24, 48, 96, 160)),
 }
 
 
@@ -122,6 +133,19 @@ def build_backbone(name: str, output_stride: int = 32) -> ResNet:
         raise ValueError(f"output_stride must be 16 or 32, got {output_stride}")
     block, layers, widths = BACKBONES[name]
     return ResNet(block, layers, widths, last_stride=output_stride // 16)
+
+
+def added_blocks(source: str, target: str) -> list[str]:
+    """The blocks `target` has beyond `source` ("layer3.1", ...), when `target` is `source` made
+    deeper: the same block and widths, no fewer blocks in any layer. ValueError otherwise."""
+    for name in (source, target):
+        if name not in BACKBONES:
+            raise ValueError(f"unknown backbone '{name}' (known: {', '.join(BACKBONES)})")
+    (source_block, source_layers, source_widths), (block, layers, widths) = BACKBONES[source], BACKBONES[target]
+    if source_block is not block or source_widths != widths or any(a > b for a, b in zip(source_layers, layers)):
+        raise ValueError(f"backbone '{target}' is not '{source}' made deeper")
+    return [f"layer{layer + 1}.{index}" for layer, (have, want) in enumerate(zip(source_layers, layers))
+            for index in range(have, want)]
 
 
 def load_torchvision_weights(backbone: ResNet, path: str | Path) -> None:

@@ -29,6 +29,7 @@ from tqdm import tqdm
 from labcl_ros.cpu_features import cpu_name, cpu_supports_bf16
 from labcl_ros.data.dataset import summarise_skipped
 from labcl_ros.detector import resolve_device
+from labcl_ros.model.backbones import added_blocks
 from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
 from labcl_ros.model.network import TRAINING_ONLY_PREFIXES, LaBCLNet
 from labcl_ros.training.averaging import WeightAverage
@@ -212,15 +213,26 @@ class Trainer:
         source = load_checkpoint(path)
         wanted, given = self.config.model, source.model.config
         # The network is convolutional: the same weights run at another input size (and grid).
-        if dataclasses.replace(given, input_size=wanted.input_size) != wanted:
+        # A deeper backbone keeps every weight and starts its added blocks as identities, so the
+        # grown network begins as the model it was grown from.
+        if dataclasses.replace(given, input_size=wanted.input_size, backbone=wanted.backbone) != wanted:
             raise ResumeError(f"{path}: its model config {given} differs from {wanted}")
+        try:
+            added = added_blocks(given.backbone, wanted.backbone)
+        except ValueError as exc:
+            raise ResumeError(f"{path}: {exc}") from exc
         state = {name: value for name, value in source.model.state_dict().items()
                  if source.has_training_parts or not name.startswith(TRAINING_ONLY_PREFIXES)}
         self.model.load_state_dict(state, strict=False)
-        kept = "all parts" if source.has_training_parts else "inference parts; projectors and prototype makers fresh"
-        resized = (f"; input {given.input_size} px -> {wanted.input_size} px, G {given.grid_size} -> {wanted.grid_size}"
-                   if given.input_size != wanted.input_size else "")
-        self.log(f"initialised from {path} ({kept}{resized})")
+        self.model.backbone.start_as_identity(added)
+        changes = ["all parts" if source.has_training_parts
+                   else "inference parts; projectors and prototype makers fresh"]
+        if given.input_size != wanted.input_size:
+            changes.append(f"input {given.input_size} px -> {wanted.input_size} px, "
+                           f"G {given.grid_size} -> {wanted.grid_size}")
+        if added:
+            changes.append(f"backbone {given.backbone} -> {wanted.backbone}, {', '.join(added)} added as identity")
+        self.log(f"initialised from {path} ({'; '.join(changes)})")
 
     @staticmethod
     def _device(requested: str) -> torch.device:

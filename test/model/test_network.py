@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 import torch
 
-from labcl_ros.model.backbones import build_backbone, load_torchvision_weights
+from labcl_ros.model.backbones import added_blocks, build_backbone, load_torchvision_weights
 from labcl_ros.model.network import PRED_COS, PRED_SCORE, PRED_SHAPE, PRED_SIN, PRED_X, PRED_Y, InferenceNet, LaBCLNet
 
 torch.set_num_threads(1)
@@ -83,6 +83,32 @@ def test_backbone_channels_and_stride() -> None:
         build_backbone("resnet101")
     with pytest.raises(ValueError, match="output_stride must be 16 or 32"):
         build_backbone("light", 8)
+
+
+def test_a_deeper_backbone_starts_as_the_one_it_grew_from() -> None:
+    assert added_blocks("light", "light12") == ["layer3.1"]
+    assert added_blocks("resnet18", "resnet34") == ["layer1.2", "layer2.2", "layer2.3", "layer3.2", "layer3.3",
+                                                    "layer3.4", "layer3.5", "layer4.2"]
+    assert added_blocks("light", "light") == []
+    for source, target in (("light12", "light"), ("light", "resnet18"), ("resnet34", "resnet50")):
+        with pytest.raises(ValueError, match="is not .* made deeper"):
+            added_blocks(source, target)
+    torch.manual_seed(0)
+    for source_name, target_name in (("light", "light12"), ("resnet18", "resnet34")):
+        source, target = build_backbone(source_name, 16), build_backbone(target_name, 16)
+        with torch.no_grad():  # batch-norm statistics and affine terms away from their defaults
+            for module in source.modules():
+                if isinstance(module, torch.nn.BatchNorm2d):
+                    module.running_mean.uniform_(-0.5, 0.5)
+                    module.running_var.uniform_(0.5, 2.0)
+                    module.weight.uniform_(0.5, 1.5)
+                    module.bias.uniform_(-0.2, 0.2)
+        target.load_state_dict(source.state_dict(), strict=False)
+        images = torch.randn(2, 3, 64, 64)
+        assert not torch.allclose(target.eval()(images), source.eval()(images))  # grown but not yet identities
+        target.start_as_identity(added_blocks(source_name, target_name))
+        for mode in (False, True):  # running statistics, then batch statistics
+            torch.testing.assert_close(target.train(mode)(images), source.train(mode)(images), rtol=0, atol=0)
 
 
 def test_input_size_must_be_a_multiple_of_the_stride(tiny_model_config) -> None:

@@ -330,6 +330,24 @@ def test_init_starts_from_a_models_weights_with_fresh_training_parts(make_config
     assert any(f"input {size} px -> {2 * size} px" in line for line in logged)
 
 
+def test_init_grows_a_deeper_backbone_that_starts_as_the_model(make_config, synthetic_data: Path,
+                                                               tmp_path: Path) -> None:
+    config = make_config()
+    assert config.model.backbone == "light"
+    source = save_checkpoint(tmp_path / "light.pt", LaBCLNet(config.model), {}, inference_only=True)
+    deeper = make_config(model=dataclasses.replace(config.model, backbone="light12"))
+    logged: list[str] = []
+    grown = Trainer(deeper, synthetic_data, tmp_path / "grown", progress=False, log=logged.append, init=source)
+    assert any("backbone light -> light12, layer3.1 added as identity" in line for line in logged)
+    images = torch.randint(0, 256, (2, 3, config.model.input_size, config.model.input_size), dtype=torch.uint8)
+    with torch.no_grad():
+        expected = load_checkpoint(source).model.eval().predict(images)
+        torch.testing.assert_close(grown.model.eval().predict(images), expected)
+    shallower = save_checkpoint(tmp_path / "light12.pt", grown.model, {}, inference_only=True)
+    with pytest.raises(ResumeError, match="'light' is not 'light12' made deeper"):
+        Trainer(config, synthetic_data, tmp_path / "shrunk", progress=False, log=quiet, init=shallower)
+
+
 def test_a_mixed_run_trains_and_validates_both_kinds(make_config, synthetic_data: Path, strips: Path,
                                                      tmp_path: Path) -> None:
     trainer = Trainer(mixed_config(make_config, synthetic_data, strips, epochs=1), None, tmp_path,
