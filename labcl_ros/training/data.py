@@ -117,19 +117,19 @@ def _load(samples: list[Sample], side: int | None, keep_images: bool) -> tuple[l
     return items, skipped
 
 
-def _load_strips(samples: list[StripSample], side: int, as_band: bool, pseudo_directions: bool = False,
-                 own_size: bool = False) -> tuple[list[LoadedSample], list[str]]:
-    """Strips in their canvas, resized to side x side; `as_band` keeps only the covered columns
-    (a third of the memory), which `canvas_image` puts back in place. With `own_size` a strip is
-    kept alone, `side` rows tall. With `pseudo_directions` the junctions get the directions read
-    from the paint (NaN where unsure)."""
+def _load_strips(samples: list[StripSample], side: int, layout: str, pseudo_directions: bool = False
+                 ) -> tuple[list[LoadedSample], list[str]]:
+    """Strips cached by `layout`: "canvas", in their canvas resized to side x side; "band", the
+    same keeping only the covered columns (a third of the memory), which `canvas_image` puts back
+    in place; "own_size", the strip alone, `side` rows tall. With `pseudo_directions` the
+    junctions get the directions read from the paint (NaN where unsure)."""
     items, skipped = [], []
     for sample in samples:
         loaded, bad = load_strips([sample])
         skipped += bad
         for s, image, points in loaded:
             directions = paint_directions(image, points, side_normal(s.side)) if pseudo_directions else None
-            if own_size:
+            if layout == "own_size":
                 width = round(STRIP_WIDTH * side / STRIP_HEIGHT)
                 strip = cv2.resize(image[..., ::-1], (width, side), interpolation=cv2.INTER_AREA)
                 items.append(LoadedSample(s, np.ascontiguousarray(strip), strip_truth(points, directions),
@@ -138,7 +138,7 @@ def _load_strips(samples: list[StripSample], side: int, as_band: bool, pseudo_di
             canvas, truth = to_canvas(image, points, s.side, directions)
             cached = _cache(canvas, side)
             band = None
-            if as_band:
+            if layout == "band":
                 # One column of margin each side keeps the pixels that INTER_AREA blends with black.
                 offset = strip_offset(s.side)
                 band = max(0, math.floor(offset * side / CANVAS) - 1)
@@ -233,10 +233,10 @@ def _psdet_source(source: DataSource, config: TrainConfig, with_validation: bool
     train_samples, val_samples = split_by_drive(index.samples, source.val_drives or DEFAULT_VAL_DRIVES)
     train_samples = spread_evenly(train_samples, source.max_images)
     val_samples = spread_per_drive(val_samples, source.max_val_images)
-    train, bad = _load_strips(train_samples, round(config.model.input_size * config.cache_scale), as_band=True,
-                              pseudo_directions=source.pseudo_directions, own_size=source.own_size)
+    train, bad = _load_strips(train_samples, round(config.model.input_size * config.cache_scale),
+                              "own_size" if source.own_size else "band", source.pseudo_directions)
     skipped = list(index.skipped) + bad
-    val, bad = _load_strips(val_samples if with_validation else [], config.model.input_size, as_band=False)
+    val, bad = _load_strips(val_samples if with_validation else [], config.model.input_size, "canvas")
     return train, val, skipped + bad
 
 

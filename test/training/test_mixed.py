@@ -151,8 +151,8 @@ def test_psdet_sources_split_by_drive_and_carry_position_only_labels(make_config
     assert np.all(truth.shape == -1) and np.all(np.isnan(truth.direction))
     # A strip cached as its band of columns is put back into exactly the canvas cached whole.
     side = round(config.model.input_size * config.cache_scale)
-    (band,), _ = _load_strips([psdet_train[0].sample], side, as_band=True)
-    (whole,), _ = _load_strips([psdet_train[0].sample], side, as_band=False)
+    (band,), _ = _load_strips([psdet_train[0].sample], side, "band")
+    (whole,), _ = _load_strips([psdet_train[0].sample], side, "canvas")
     assert band.image_rgb.shape[1] < side / 2
     assert np.array_equal(canvas_image(band, side), whole.image_rgb)
 
