@@ -19,19 +19,16 @@ from pathlib import Path
 import pytest
 import torch
 
+from labcl_ros.harness.frames import COMPRESSED_KINDS, RAW_KINDS, good_message, scene_image
 from labcl_ros.harness.node_process import NodeProcess
 from labcl_ros.harness.stress import (
     ANSWER_TIMEOUT_S,
-    COMPRESSED_KINDS,
-    RAW_KINDS,
     RunOptions,
     accounted,
     counter_change,
     fuzz,
-    good_message,
     publish_at_rate,
     running_node,
-    scene_image,
     settle,
     stream,
     wait_until_answering,
