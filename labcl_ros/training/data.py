@@ -242,14 +242,21 @@ def _psdet_source(source: DataSource, config: TrainConfig, with_validation: bool
 
 def class_frequencies(samples: list[LoadedSample], model: ModelConfig) -> dict[str, list[float]]:
     """q_k counted once over the training set on the grid each image trains on: background vs
-    junction over all cells, T vs L over the junction cells whose label gives the shape (a class
-    never seen is given one cell so log q stays finite)."""
+    junction over the cells that teach it (all but an unlabelled border's, counted on the whole
+    image), T vs L over the junction cells whose label gives the shape (a class never seen is given
+    one cell so log q stays finite)."""
     junction_cells = shaped_cells = l_cells = cells = 0
     for item in samples:
         grid = view_grid(item, model)
-        cells += grid[0] * grid[1]
         targets = make_grid_targets(item.truth.junctions, grid)
         mask = targets.junction > 0
+        if item.label_window is None:
+            cells += grid[0] * grid[1]
+        else:
+            size = view_size(item, model)
+            whole = np.array([[size[0] / item.image_size[0], 0, 0], [0, size[1] / item.image_size[1], 0]])
+            labelled = labelled_cells(whole, item.image_size, size, grid, item.label_window) > 0
+            cells += int((labelled | mask).sum())  # a labelled junction always teaches
         junction_cells += int(mask.sum())
         with_shape = mask & (targets.shape_known > 0)
         shaped_cells += int(with_shape.sum())

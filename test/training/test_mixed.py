@@ -239,9 +239,22 @@ def test_cells_in_the_unlabelled_border_teach_neither_junction_nor_background(ma
     for grad, rows in ((id_grad, detection_rows), (z_grad, ~detection_rows)):
         assert torch.all(grad[~labelled & rows] == 0)
         assert torch.all(grad[labelled & rows] > 0)
+    # q_id counts the cells that teach junction against background: on the whole image at 8 x 8,
+    # the inner 4 x 4 (cells 2 to 5 lie wholly in [0.2, 0.8]) and the junction cells outside it.
+    model, inner = config.model, slice(2, 6)
+    junction_cells = cells = 0
+    for item in trainer.splits.train:
+        junction = make_grid_targets(item.truth.junctions, (model.grid_size, model.grid_size)).junction > 0
+        outside = junction.copy()
+        outside[inner, inner] = False
+        junction_cells += int(junction.sum())
+        cells += 16 + int(outside.sum())
+    assert class_frequencies(trainer.splits.train, model)["id"][1] == pytest.approx(junction_cells / cells)
     # Off (the default), every cell is labelled.
     plain = Trainer(make_config(), synthetic_data, tmp_path / "plain", progress=False, log=quiet)
     assert torch.all(_view_major(_batch(plain))[1]["labelled"] == 1)
+    assert class_frequencies(plain.splits.train, model)["id"][1] == pytest.approx(junction_cells / (64 * len(
+        plain.splits.train)))
     with pytest.raises(ConfigError, match="unlabelled_border is for PS2.0-format labels"):
         DataSource("strips", "psdet", unlabelled_border=0.1).validate()
 
