@@ -3,7 +3,9 @@
 # junctions P 0.944 R 0.922, as on the test split), so capacity, not data, bounds it. `light12` is
 # `light` with a second block in layer3 (stride 16, 96 channels: +16 % FLOPs at 384 px); --init
 # from stage 7 keeps every weight and starts the added block as an identity, so the run begins
-# where stage 7 ended.
+# where stage 7 ended. The block learns at 10x the base rate (lr_factors): at 1e-4 alone its zeroed
+# batch norm random-walked (|gamma| 0.0026 on average after 1,000 steps) and the block stayed an
+# identity (runs/stage12 first try, 5 epochs, validation 0.875 to 0.880 like stage 10's).
 # From stage 7's last.pt, 10 epochs, 9 at 1e-4 then 1 at 1e-5, a fresh seed.
 #   labcl_train --config config/train_cpu_stage12.yaml --out runs/stage12 --threads 2 \
 #       --init checkpoints/labcl_light_mixed/last.pt   # stage 7's last.pt
@@ -21,6 +23,7 @@ batch_size: 8
 lr: 1.0e-4
 lr_decay_at: [0.9]       # round(0.9 x 10) = 9: epoch 10 at 1e-5
 lr_decay_factor: 0.1
+lr_factors: {backbone.layer3.1.: 10.0}   # the grown block
 seed: 12
 workers: 0
 device: cpu

@@ -161,6 +161,10 @@ def _coerce(hint: Any, value: Any, source: str, where: str) -> Any:
         return value
     if hint is str and isinstance(value, str):
         return value
+    if origin is dict and isinstance(value, dict):
+        key_hint, value_hint = typing.get_args(hint) or (Any, Any)
+        return {_coerce(key_hint, k, source, f"{where} key {short_repr(k)}"):
+                _coerce(value_hint, v, source, f"{where}.{k}") for k, v in value.items()}
     if origin in (list, tuple) and isinstance(value, (list, tuple)):
         (item,) = typing.get_args(hint)[:1] or (Any,)
         items = [_coerce(item, v, source, f"{where}[{i}]") for i, v in enumerate(value)]

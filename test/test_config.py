@@ -16,6 +16,7 @@ from labcl_ros.config import (
     load_yaml,
 )
 from labcl_ros.model.network import ModelConfig
+from labcl_ros.training.config import train_config_from_dict
 
 
 def test_defaults_are_dmpr_ps_values() -> None:
@@ -65,6 +66,16 @@ def test_model_config_types() -> None:
         from_dict(ModelConfig, {"input_size": 256.0}, "ckpt")
     with pytest.raises(ConfigError, match="'backbone' must be str"):
         from_dict(ModelConfig, {"backbone": 50}, "ckpt")
+
+
+def test_mappings_coerce_keys_and_values_by_name() -> None:
+    assert train_config_from_dict({"lr_factors": {"backbone.layer3.1.": 10}}).lr_factors == {"backbone.layer3.1.": 10.0}
+    for data, message in (({"lr_factors": {"neck.": "fast"}}, "'lr_factors.neck.' must be float"),
+                          ({"lr_factors": {3: 2.0}}, "'lr_factors key 3' must be str"),
+                          ({"lr_factors": ["neck."]}, "'lr_factors' must be dict"),
+                          ({"lr_factors": {"neck.": 0.0}}, r"lr_factors\['neck.'\] must be positive")):
+        with pytest.raises(ConfigError, match=message):
+            train_config_from_dict(data)
 
 
 def test_top_level_must_be_a_mapping() -> None:

@@ -153,6 +153,10 @@ class TrainConfig:
     # Learning rate x 0.1 at these fractions of the epochs (the paper: 800 and 900 of 1000).
     lr_decay_at: list[float] = field(default_factory=lambda: [0.8, 0.9])
     lr_decay_factor: float = 0.1
+    # Learning-rate factors by parameter-name prefix, such as {"backbone.layer3.1.": 10.0} for a
+    # block grown by --init: it starts as an identity (its last batch norm at 0) and, at the base
+    # rate of a fine-tuning run, stays one. The schedule scales every group alike.
+    lr_factors: dict[str, float] = field(default_factory=dict)
     seed: int = 0
     workers: int = 0
     device: str = "auto"
@@ -200,6 +204,9 @@ class TrainConfig:
             raise ConfigError(f"workers must be >= 0, got {self.workers}")
         if not self.lr > 0:
             raise ConfigError(f"lr must be positive, got {self.lr}")
+        for prefix, factor in self.lr_factors.items():
+            if not factor > 0:
+                raise ConfigError(f"lr_factors['{prefix}'] must be positive, got {factor}")
         if any(not 0.0 < f <= 1.0 for f in self.lr_decay_at):
             raise ConfigError(f"lr_decay_at must hold fractions in (0, 1], got {self.lr_decay_at}")
         if not 0.0 < self.val_fraction < 1.0:

@@ -26,6 +26,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from labcl_ros.config import ConfigError
 from labcl_ros.cpu_features import cpu_name, cpu_supports_bf16
 from labcl_ros.data.dataset import summarise_skipped
 from labcl_ros.detector import resolve_device
@@ -93,6 +94,20 @@ def set_rng_state(state: dict[str, Any]) -> None:
 def _ignore_interrupts(_: int) -> None:
     """Data-loader workers leave Ctrl-C to the main process, which finishes its step and saves."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def parameter_groups(model: torch.nn.Module, lr: float, factors: dict[str, float]) -> list[dict[str, Any]]:
+    """Optimiser groups: the parameters under each prefix of `factors` at lr x its factor (the
+    longest matching prefix wins), the rest at lr; a prefix that names no parameter is an error."""
+    by_factor: dict[str, list[torch.nn.Parameter]] = {"": []}
+    for name, parameter in model.named_parameters():
+        prefix = max((p for p in factors if name.startswith(p)), key=len, default="")
+        by_factor.setdefault(prefix, []).append(parameter)
+    unused = sorted(p for p in factors if p not in by_factor)
+    if unused:
+        raise ConfigError(f"lr_factors: no parameter falls under {', '.join(map(repr, unused))}")
+    return [{"params": params, "lr": lr * factors.get(prefix, 1.0), "lr_factor": factors.get(prefix, 1.0)}
+            for prefix, params in by_factor.items() if params]
 
 
 def _step_generator(seed: int, epoch: int, step: int) -> torch.Generator:
@@ -171,7 +186,8 @@ class Trainer:
         # One fused kernel over the parameter tensors instead of a dozen small ops for each: the
         # update of the light network ran 13x faster (1 thread of a busy 2-core EPYC: 32 ms against 2.4).
         self.fused_adam = self.device.type in ("cpu", "cuda")
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr, fused=self.fused_adam)
+        self.optimizer = torch.optim.Adam(parameter_groups(self.model, config.lr, config.lr_factors),
+                                          fused=self.fused_adam)
         self.objective = Objective(config.loss, self.frequencies, config.model.projector_out, self.device,
                                    self.context, bf16=self.bf16)
         self.dataset = ViewDataset(self.splits.train, config, self.objective.views)
@@ -298,9 +314,14 @@ class Trainer:
 
     def _restore(self, model: LaBCLNet, state: dict[str, Any]) -> None:
         self.model.load_state_dict(model.state_dict())
-        self.optimizer.load_state_dict(state["optimizer"])
-        for group in self.optimizer.param_groups:  # the saved groups carry their run's kernel choice
-            group["fused"] = self.fused_adam
+        factors = [group["lr_factor"] for group in self.optimizer.param_groups]
+        try:
+            self.optimizer.load_state_dict(state["optimizer"])
+        except ValueError as exc:  # another grouping: lr_factors changed since the run began
+            raise ResumeError(f"the optimiser state does not fit this config's lr_factors ({exc})") from exc
+        # The saved groups carry their run's kernel choice, and those of older runs no factor.
+        for group, factor in zip(self.optimizer.param_groups, factors):
+            group.update(fused=self.fused_adam, lr_factor=factor)
         self.objective.load_state_dict(state["banks"])
         self.epoch, self.step, self.global_step = int(state["epoch"]), int(state["step"]), int(state["global_step"])
         self.sums = dict(state["sums"])
@@ -351,7 +372,7 @@ class Trainer:
     def _train_epoch(self, epoch: int, epoch_start: float) -> bool:
         config = self.config
         for group in self.optimizer.param_groups:
-            group["lr"] = self.learning_rate(epoch)
+            group["lr"] = self.learning_rate(epoch) * group["lr_factor"]
         self.model.train()
         self.sampler.set_epoch(epoch, self.step * config.batch_size)
         loader = DataLoader(self.dataset, batch_size=config.batch_size, sampler=self.sampler,

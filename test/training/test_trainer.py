@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import signal
 
+import pytest
 import torch
 
+from labcl_ros.config import ConfigError
 from labcl_ros.model.checkpoint import load_checkpoint
 from labcl_ros.training.config import LossConfig
-from labcl_ros.training.trainer import Trainer
+from labcl_ros.training.trainer import ResumeError, Trainer
 
 
 def quiet(_: str) -> None:
@@ -108,3 +110,49 @@ def test_baseline_trains_one_view_without_contrastive_losses(make_config, synthe
     trainer.fit()
     assert set(trainer.history[0]) >= {"lc_id", "lc_sh", "reg"}
     assert not {"cl_sh", "cl_id", "a_id"} & set(trainer.history[0])
+
+
+def test_lr_factors_give_modules_their_own_rate_through_the_schedule_and_a_resume(make_config, synthetic_data,
+                                                                                  tmp_path) -> None:
+    factors = {"backbone.layer3.": 10.0, "backbone.layer3.0.conv1.": 2.0}  # the longest prefix wins
+    config = make_config(epochs=2, batch_size=2, lr=1e-3, lr_decay_at=[0.5], lr_factors=factors)
+    first_step: dict[str, torch.Tensor] = {}
+
+    def after_the_first_step(trainer: Trainer) -> None:
+        if trainer.global_step == 1:
+            first_step.update({n: p.detach().clone() for n, p in trainer.model.named_parameters()})
+
+    trainer = Trainer(config, synthetic_data, tmp_path, progress=False, log=quiet, step_callback=after_the_first_step)
+    names = {id(p): n for n, p in trainer.model.named_parameters()}
+    groups = {g["lr_factor"]: {names[id(p)] for p in g["params"]} for g in trainer.optimizer.param_groups}
+    assert groups[2.0] == {"backbone.layer3.0.conv1.weight"}
+    assert groups[10.0] == {n for n in names.values() if n.startswith("backbone.layer3.")} - groups[2.0]
+    assert groups[1.0] == set(names.values()) - groups[10.0] - groups[2.0]
+    start = {n: p.detach().clone() for n, p in trainer.model.named_parameters()}
+    assert trainer.fit() == "finished"
+    # Adam's first step moves every parameter with a gradient by its rate: lr x factor.
+    for factor, members in groups.items():
+        moved = max(float((first_step[n] - start[n]).abs().max()) for n in members)
+        assert moved == pytest.approx(1e-3 * factor, rel=1e-3), factor
+    # The second epoch runs at the decayed rate, every group alike.
+    assert {g["lr_factor"]: g["lr"] for g in trainer.optimizer.param_groups} == pytest.approx(
+        {1.0: 1e-4, 10.0: 1e-3, 2.0: 2e-4})
+    resumed = Trainer(config, synthetic_data, tmp_path, resume=tmp_path / "last.pt", progress=False, log=quiet)
+    assert [(g["lr_factor"], g["lr"]) for g in resumed.optimizer.param_groups] == [
+        (g["lr_factor"], g["lr"]) for g in trainer.optimizer.param_groups]
+    # Checkpoints from before lr_factors saved their one group without a factor: they resume at 1.
+    plain = Trainer(make_config(epochs=1, batch_size=2), synthetic_data, tmp_path / "plain", progress=False, log=quiet)
+    plain.fit()
+    payload = torch.load(tmp_path / "plain" / "last.pt", weights_only=False)
+    (group,) = payload["training_state"]["optimizer"]["param_groups"]
+    del group["lr_factor"]
+    torch.save(payload, tmp_path / "plain" / "older.pt")
+    older = Trainer(make_config(epochs=2, batch_size=2), synthetic_data, tmp_path / "plain",
+                    resume=tmp_path / "plain" / "older.pt", progress=False, log=quiet)
+    assert [g["lr_factor"] for g in older.optimizer.param_groups] == [1.0]
+    assert older.fit() == "finished"
+    with pytest.raises(ResumeError, match="lr_factors"):
+        Trainer(make_config(epochs=2, batch_size=2), synthetic_data, tmp_path, resume=tmp_path / "last.pt",
+                progress=False, log=quiet)
+    with pytest.raises(ConfigError, match="no parameter falls under 'head.'"):
+        Trainer(make_config(lr_factors={"head.": 2.0}), synthetic_data, tmp_path / "other", progress=False, log=quiet)
