@@ -1,16 +1,18 @@
 # Stage 12 (issue 11): stage 10's recipe on a deeper backbone. The shipped model does not fit
 # even its own training scenes (labcl_eval --data data_synth --split training --max-images 300:
-# junctions P 0.944 R 0.922, as on the test split), so capacity, not data, bounds it. `light12` is
-# `light` with a second block in layer3 (stride 16, 96 channels: +16 % FLOPs at 384 px); --init
-# from stage 7 keeps every weight and starts the added block as an identity, so the run begins
-# where stage 7 ended. The block learns at 10x the base rate (lr_factors): at 1e-4 alone its zeroed
-# batch norm random-walked (|gamma| 0.0026 on average after 1,000 steps) and the block stayed an
-# identity (runs/stage12 first try, 5 epochs, validation 0.875 to 0.880 like stage 10's).
-# From stage 7's last.pt, 10 epochs, 9 at 1e-4 then 1 at 1e-5, a fresh seed.
+# junctions P 0.944 R 0.922, as on the test split), so capacity may bound it. `light12` is `light`
+# with a second block in layer3 (stride 16, 96 channels: +16 % FLOPs at 384 px); --init from
+# stage 7 keeps every weight and adds the block.
+# Two tries started it as an exact identity (grown_block_scale 0): its zeroed batch-norm scale
+# only random-walked, at the base rate (|gamma| 0.0026 on average after 1,000 steps) and at 10x
+# (0.0134 after 500), and validation stayed at stage 10's level (0.875 to 0.880). This run starts
+# the scale at 0.1, the block in use from the first step, to show whether training grows the
+# block or switches it off; the block learns at 10x the base rate (lr_factors).
+# From stage 7's last.pt, 7 epochs, 6 at 1e-4 then 1 at 1e-5, a fresh seed.
 #   labcl_train --config config/train_cpu_stage12.yaml --out runs/stage12 --threads 2 \
 #       --init checkpoints/labcl_light_mixed/last.pt   # stage 7's last.pt
 model:
-  backbone: light12          # light with a second layer3 block, grown from stage 7 as identity
+  backbone: light12          # light with a second layer3 block, grown from stage 7
   input_size: 384
   output_stride: 16          # 384 / 16 = G 24
   feature_channels: 128
@@ -18,12 +20,13 @@ model:
   projector_out: 128
   prototype_hidden: 256
 backbone_weights: null
-epochs: 10
+epochs: 7
 batch_size: 8
 lr: 1.0e-4
-lr_decay_at: [0.9]       # round(0.9 x 10) = 9: epoch 10 at 1e-5
+lr_decay_at: [0.857]     # round(0.857 x 7) = 6: epoch 7 at 1e-5
 lr_decay_factor: 0.1
 lr_factors: {backbone.layer3.1.: 10.0}   # the grown block
+grown_block_scale: 0.1
 seed: 12
 workers: 0
 device: cpu

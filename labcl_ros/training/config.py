@@ -157,6 +157,9 @@ class TrainConfig:
     # block grown by --init: it starts as an identity (its last batch norm at 0) and, at the base
     # rate of a fine-tuning run, stays one. The schedule scales every group alike.
     lr_factors: dict[str, float] = field(default_factory=dict)
+    # The scale of a grown block's last batch norm when --init deepens the backbone: 0 starts the
+    # network exactly as the model it grew from, but at 0 the scale gets no steady gradient.
+    grown_block_scale: float = 0.0
     seed: int = 0
     workers: int = 0
     device: str = "auto"
@@ -204,6 +207,8 @@ class TrainConfig:
             raise ConfigError(f"workers must be >= 0, got {self.workers}")
         if not self.lr > 0:
             raise ConfigError(f"lr must be positive, got {self.lr}")
+        if self.grown_block_scale < 0:
+            raise ConfigError(f"grown_block_scale must be >= 0, got {self.grown_block_scale}")
         for prefix, factor in self.lr_factors.items():
             if not factor > 0:
                 raise ConfigError(f"lr_factors['{prefix}'] must be positive, got {factor}")

@@ -240,14 +240,16 @@ class Trainer:
         state = {name: value for name, value in source.model.state_dict().items()
                  if source.has_training_parts or not name.startswith(TRAINING_ONLY_PREFIXES)}
         self.model.load_state_dict(state, strict=False)
-        self.model.backbone.start_as_identity(added)
+        self.model.backbone.start_as_identity(added, self.config.grown_block_scale)
         changes = ["all parts" if source.has_training_parts
                    else "inference parts; projectors and prototype makers fresh"]
         if given.input_size != wanted.input_size:
             changes.append(f"input {given.input_size} px -> {wanted.input_size} px, "
                            f"G {given.grid_size} -> {wanted.grid_size}")
         if added:
-            changes.append(f"backbone {given.backbone} -> {wanted.backbone}, {', '.join(added)} added as identity")
+            start = ("as identity" if not self.config.grown_block_scale
+                     else f"near identity (last batch norm at {self.config.grown_block_scale:g})")
+            changes.append(f"backbone {given.backbone} -> {wanted.backbone}, {', '.join(added)} added {start}")
         self.log(f"initialised from {path} ({'; '.join(changes)})")
 
     @staticmethod

@@ -356,6 +356,13 @@ def test_init_grows_a_deeper_backbone_that_starts_as_the_model(make_config, synt
     with torch.no_grad():
         expected = load_checkpoint(source).model.eval().predict(images)
         torch.testing.assert_close(grown.model.eval().predict(images), expected)
+    # A small scale starts the block near identity instead, already in use.
+    near = make_config(model=deeper.model, grown_block_scale=0.1)
+    logged.clear()
+    started = Trainer(near, synthetic_data, tmp_path / "near", progress=False, log=logged.append, init=source)
+    assert any("layer3.1 added near identity (last batch norm at 0.1)" in line for line in logged)
+    assert torch.all(started.model.backbone.layer3[1].bn2.weight == 0.1)
+    assert torch.all(started.model.backbone.layer3[1].bn2.bias == 0)
     shallower = save_checkpoint(tmp_path / "light12.pt", grown.model, {}, inference_only=True)
     with pytest.raises(ResumeError, match="'light' is not 'light12' made deeper"):
         Trainer(config, synthetic_data, tmp_path / "shrunk", progress=False, log=quiet, init=shallower)
