@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="continue a run from its last.pt, with the config it recorded unless --config is given")
     mode.add_argument("--init", type=Path, metavar="CHECKPOINT",
                       help="start a new run from a model's weights (the shipped model included: fine-tuning; "
-                           "a deeper backbone of the same widths starts its added blocks as identities)")
+                           "a deeper backbone of the same widths starts its added blocks at or near identities)")
     mode.add_argument("--ablation", action="store_true",
                       help="train the five rows of the paper's Table 2 in OUT/<row>/ and print the table")
     mode.add_argument("--plot-embeddings", type=Path, metavar="CHECKPOINT",

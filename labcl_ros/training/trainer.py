@@ -229,8 +229,8 @@ class Trainer:
         source = load_checkpoint(path)
         wanted, given = self.config.model, source.model.config
         # The network is convolutional: the same weights run at another input size (and grid).
-        # A deeper backbone keeps every weight and starts its added blocks as identities, so the
-        # grown network begins as the model it was grown from.
+        # A deeper backbone keeps every weight and starts its added blocks at (or, with
+        # grown_block_scale, near) identities, so the grown network begins as its source model.
         if dataclasses.replace(given, input_size=wanted.input_size, backbone=wanted.backbone) != wanted:
             raise ResumeError(f"{path}: its model config {given} differs from {wanted}")
         try:
