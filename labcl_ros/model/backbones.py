@@ -105,7 +105,7 @@ class ResNet(nn.Module):
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
         return self.layer4(self.layer3(self.layer2(self.layer1(x))))
 
-    def start_as_identity(self, blocks: list[str], scale: float = 0.0) -> None:
+    def scale_residuals(self, blocks: list[str], scale: float = 0.0) -> None:
         """Set the last batch norm of each named block (such as "layer3.1") to scale `scale`, shift
         0. At 0 its residual branch adds 0 and, its input being a ReLU's output already, the block
         passes it on unchanged; a small scale starts it near that, already in use."""

@@ -35,7 +35,7 @@ from labcl_ros.data.psdet import (
 from labcl_ros.data.pseudo_labels import paint_directions, side_normal
 from labcl_ros.model.network import ModelConfig
 from labcl_ros.structures import SHAPE_L
-from labcl_ros.training.augment import labelled_cells, photometric, random_strip_view, random_view
+from labcl_ros.training.augment import labelled_cells, photometric, random_strip_view, random_view, view_affine
 from labcl_ros.training.config import DataSource, TrainConfig
 
 
@@ -254,7 +254,7 @@ def class_frequencies(samples: list[LoadedSample], model: ModelConfig) -> dict[s
             cells += grid[0] * grid[1]
         else:
             size = view_size(item, model)
-            whole = np.array([[size[0] / item.image_size[0], 0, 0], [0, size[1] / item.image_size[1], 0]])
+            whole = view_affine(item.image_size, size, 0.0, (0.0, 0.0, *item.image_size))
             labelled = labelled_cells(whole, item.image_size, size, grid, item.label_window) > 0
             cells += int((labelled | mask).sum())  # a labelled junction always teaches
         junction_cells += int(mask.sum())

@@ -240,7 +240,7 @@ class Trainer:
         state = {name: value for name, value in source.model.state_dict().items()
                  if source.has_training_parts or not name.startswith(TRAINING_ONLY_PREFIXES)}
         self.model.load_state_dict(state, strict=False)
-        self.model.backbone.start_as_identity(added, self.config.grown_block_scale)
+        self.model.backbone.scale_residuals(added, self.config.grown_block_scale)
         changes = ["all parts" if source.has_training_parts
                    else "inference parts; projectors and prototype makers fresh"]
         if given.input_size != wanted.input_size:

@@ -106,7 +106,7 @@ def test_a_deeper_backbone_starts_as_the_one_it_grew_from() -> None:
         target.load_state_dict(source.state_dict(), strict=False)
         images = torch.randn(2, 3, 64, 64)
         assert not torch.allclose(target.eval()(images), source.eval()(images))  # grown but not yet identities
-        target.start_as_identity(added_blocks(source_name, target_name))
+        target.scale_residuals(added_blocks(source_name, target_name))
         for mode in (False, True):  # running statistics, then batch statistics
             torch.testing.assert_close(target.train(mode)(images), source.train(mode)(images), rtol=0, atol=0)
 
