@@ -13,6 +13,11 @@ The misses are also counted by the label's distance from the nearest image borde
 60 to 100 px, 100 px and more, at 600 px): PS2.0 labels no junction within 40 px of the border
 though junctions are painted there, and a model that learned those cells as background shows it
 as misses that grow towards the edge.
+
+Where the image is at hand, the misses are counted by the paint's contrast at the label too
+(`paint_contrast`: under 20, 20 to 40, 40 grey levels and more): worn, faint paint is where the
+shipped model loses most of its synthetic test junctions, and a user's own data shows whether
+that is what limits recall there.
 """
 
 from __future__ import annotations
@@ -32,6 +37,13 @@ NEAR_FACTOR = 2.0  # "near" reaches this many match distances
 BORDER_BANDS_PX = (60.0, 100.0)
 BORDER_BAND_NAMES = (f"under {BORDER_BANDS_PX[0]:.0f} px", f"{BORDER_BANDS_PX[0]:.0f} to {BORDER_BANDS_PX[1]:.0f} px",
                      f"{BORDER_BANDS_PX[1]:.0f} px and more")
+# Edges of the paint-contrast bands in grey levels; the contrast_* fields name them.
+CONTRAST_BANDS = (20.0, 40.0)
+CONTRAST_BAND_NAMES = (f"under {CONTRAST_BANDS[0]:.0f}", f"{CONTRAST_BANDS[0]:.0f} to {CONTRAST_BANDS[1]:.0f}",
+                       f"{CONTRAST_BANDS[1]:.0f} and more")
+# paint_contrast's windows at 600 px: the paint at the junction, and the ground around it.
+PAINT_RADIUS_PX = 6
+GROUND_RADIUS_PX = 20
 
 
 @dataclass
@@ -51,6 +63,13 @@ class JunctionErrors:
     border_60_to_100px_missed: int = 0
     border_over_100px_labels: int = 0
     border_over_100px_missed: int = 0
+    # Labels and misses by the paint's contrast at the label (CONTRAST_BANDS); 0 without the image.
+    contrast_under_20_labels: int = 0
+    contrast_under_20_missed: int = 0
+    contrast_20_to_40_labels: int = 0
+    contrast_20_to_40_missed: int = 0
+    contrast_over_40_labels: int = 0
+    contrast_over_40_missed: int = 0
 
     def __add__(self, other: JunctionErrors) -> JunctionErrors:
         return JunctionErrors(*(a + b for a, b in zip(dataclasses.astuple(self), dataclasses.astuple(other))))
@@ -63,6 +82,13 @@ class JunctionErrors:
                 (self.border_over_100px_labels, self.border_over_100px_missed))
 
     @property
+    def by_contrast(self) -> tuple[tuple[int, int], tuple[int, int], tuple[int, int]]:
+        """(labels, missed) of each paint-contrast band, faintest first."""
+        return ((self.contrast_under_20_labels, self.contrast_under_20_missed),
+                (self.contrast_20_to_40_labels, self.contrast_20_to_40_missed),
+                (self.contrast_over_40_labels, self.contrast_over_40_missed))
+
+    @property
     def missed(self) -> int:
         return (self.missed_not_found + self.missed_misplaced + self.missed_direction + self.missed_shape
                 + self.missed_taken)
@@ -72,10 +98,11 @@ class JunctionErrors:
         return self.false_no_label_near + self.false_misplaced + self.false_at_a_label
 
 
-def junction_errors(predicted: Junctions, labelled: Junctions, match: MatchResult, config: EvalConfig
-                    ) -> JunctionErrors:
+def junction_errors(predicted: Junctions, labelled: Junctions, match: MatchResult, config: EvalConfig,
+                    contrast: np.ndarray | None = None) -> JunctionErrors:
     """The classes of one image's misses and false detections at `config.score_threshold`;
-    `match` is `match_junctions(predicted, labelled, config)`."""
+    `match` is `match_junctions(predicted, labelled, config)`, `contrast` the labels'
+    `paint_contrast` when the image is at hand."""
     kept = predicted.score >= config.score_threshold
     matched_labels = np.zeros(len(labelled), dtype=bool)
     matched_labels[match.matched_label[kept & match.true_positive]] = True
@@ -89,6 +116,12 @@ def junction_errors(predicted: Junctions, labelled: Junctions, match: MatchResul
      errors.border_over_100px_labels) = (int(n) for n in np.bincount(band, minlength=3))
     (errors.border_under_60px_missed, errors.border_60_to_100px_missed,
      errors.border_over_100px_missed) = (int(n) for n in np.bincount(band[missed], minlength=3))
+    if contrast is not None:
+        faint = np.searchsorted(np.asarray(CONTRAST_BANDS), contrast, side="right")
+        (errors.contrast_under_20_labels, errors.contrast_20_to_40_labels,
+         errors.contrast_over_40_labels) = (int(n) for n in np.bincount(faint, minlength=3))
+        (errors.contrast_under_20_missed, errors.contrast_20_to_40_missed,
+         errors.contrast_over_40_missed) = (int(n) for n in np.bincount(faint[missed], minlength=3))
     if missed.any():
         if squared.shape[0] == 0:
             errors.missed_not_found = int(missed.sum())
@@ -123,17 +156,42 @@ def border_band(junctions: Junctions) -> np.ndarray:
     return np.searchsorted(np.asarray(BORDER_BANDS_PX), distance, side="right")
 
 
+def paint_contrast(image: np.ndarray, junctions: Junctions) -> np.ndarray:
+    """Each junction's paint contrast in grey levels (the mean of the colour channels): the 90th
+    percentile of the window of PAINT_RADIUS_PX around it (the brightest paint there) minus the
+    median of the window of GROUND_RADIUS_PX (mostly ground), both at 600 px and scaled with the
+    image. Markings are brighter than the ground, so faint or worn paint scores low."""
+    grey = image.astype(np.float32).mean(axis=2) if image.ndim == 3 else image.astype(np.float32)
+    height, width = grey.shape
+    scale = width / PS2_IMAGE_SIZE
+    paint, ground = (max(1, round(r * scale)) for r in (PAINT_RADIUS_PX, GROUND_RADIUS_PX))
+    x = np.clip(np.round(junctions.x * width).astype(int), 0, width - 1)
+    y = np.clip(np.round(junctions.y * height).astype(int), 0, height - 1)
+    # One label at a time: a few per image, and the windows are clipped at the border.
+    return np.array([np.percentile(grey[max(v - paint, 0):v + paint + 1, max(u - paint, 0):u + paint + 1], 90)
+                     - np.median(grey[max(v - ground, 0):v + ground + 1, max(u - ground, 0):u + ground + 1])
+                     for u, v in zip(x, y)], dtype=np.float64).reshape(-1)
+
+
 def format_errors(errors: JunctionErrors, config: EvalConfig, image_px: float = 600.0) -> str:
-    """Three lines for the report; match distances in pixels of an `image_px` image."""
+    """Three lines for the report, four when the paint contrast was measured; match distances in
+    pixels of an `image_px` image."""
     match_px = float(np.sqrt(config.max_squared_distance)) * image_px
     near_px = match_px * NEAR_FACTOR
-    return (f"missed junctions {errors.missed}: {errors.missed_not_found} with no detection within {near_px:.0f} px, "
-            f"{errors.missed_misplaced} found {match_px:.0f} to {near_px:.0f} px away, "
-            f"{errors.missed_direction} with the direction off, {errors.missed_shape} with the other shape, "
-            f"{errors.missed_taken} whose detection matched another label\n"
-            f"false junctions {errors.false}: {errors.false_no_label_near} with no label within {near_px:.0f} px, "
-            f"{errors.false_misplaced} {match_px:.0f} to {near_px:.0f} px from one, "
-            f"{errors.false_at_a_label} at a label (direction, shape, or the label taken)\n"
-            f"missed by distance from the border: "
-            + ", ".join(f"{name} {missed} of {labels}" + (f" ({100 * missed / labels:.1f} %)" if labels else "")
-                        for name, (labels, missed) in zip(BORDER_BAND_NAMES, errors.by_border)))
+    lines = (f"missed junctions {errors.missed}: {errors.missed_not_found} with no detection within {near_px:.0f} px, "
+             f"{errors.missed_misplaced} found {match_px:.0f} to {near_px:.0f} px away, "
+             f"{errors.missed_direction} with the direction off, {errors.missed_shape} with the other shape, "
+             f"{errors.missed_taken} whose detection matched another label\n"
+             f"false junctions {errors.false}: {errors.false_no_label_near} with no label within {near_px:.0f} px, "
+             f"{errors.false_misplaced} {match_px:.0f} to {near_px:.0f} px from one, "
+             f"{errors.false_at_a_label} at a label (direction, shape, or the label taken)\n"
+             f"missed by distance from the border: "
+             + _bands(BORDER_BAND_NAMES, errors.by_border))
+    if any(labels for labels, _ in errors.by_contrast):
+        lines += "\nmissed by paint contrast (grey levels): " + _bands(CONTRAST_BAND_NAMES, errors.by_contrast)
+    return lines
+
+
+def _bands(names: tuple[str, ...], counts: tuple[tuple[int, int], ...]) -> str:
+    return ", ".join(f"{name} {missed} of {labels}" + (f" ({100 * missed / labels:.1f} %)" if labels else "")
+                     for name, (labels, missed) in zip(names, counts))

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labcl_ros.data.labels import GroundTruth
-from labcl_ros.evaluation.errors import JunctionErrors, junction_errors
+from labcl_ros.evaluation.errors import JunctionErrors, junction_errors, paint_contrast
 from labcl_ros.evaluation.matching import EvalConfig, MatchResult, match_junctions, match_slots, slot_ends
 from labcl_ros.structures import Junctions
 
@@ -27,12 +27,15 @@ class ImageResult:
 
 def evaluate_image(name: str, predicted: Junctions, predicted_slot_pairs: np.ndarray,
                    predicted_slot_scores: np.ndarray, truth: GroundTruth, config: EvalConfig,
-                   category: str | None = None) -> ImageResult:
-    """Match one image's predictions (slots as 0-based ordered pairs into `predicted`)."""
+                   category: str | None = None, image: np.ndarray | None = None) -> ImageResult:
+    """Match one image's predictions (slots as 0-based ordered pairs into `predicted`); with the
+    `image`, the misses are counted by the paint's contrast too."""
     junctions = match_junctions(predicted, truth.junctions, config)
     slots = match_slots(slot_ends(predicted, predicted_slot_pairs), predicted_slot_scores,
                         slot_ends(truth.junctions, truth.slots), config)
-    return ImageResult(name, category, junctions, slots, junction_errors(predicted, truth.junctions, junctions, config))
+    contrast = None if image is None else paint_contrast(image, truth.junctions)
+    return ImageResult(name, category, junctions, slots,
+                       junction_errors(predicted, truth.junctions, junctions, config, contrast))
 
 
 @dataclass

@@ -52,13 +52,14 @@ def score_prediction_files(gt: Path, pred: Path, split: str, config: EvalConfig,
         try:
             # Normalise with the image's own size when it is there, as detection does.
             size = (PS2_IMAGE_SIZE, PS2_IMAGE_SIZE)
-            if stem in images:
-                height, width = read_image(images[stem]).shape[:2]
+            image = read_image(images[stem]) if stem in images else None
+            if image is not None:
+                height, width = image.shape[:2]
                 size = (width, height)
             truth = read_label(label_path, size)
             junctions, pairs, slot_scores = read_prediction(predictions[stem], size)
         except (LabelError, ImageError) as exc:
             skipped.append(str(exc))
             continue
-        results.append(evaluate_image(stem, junctions, pairs, slot_scores, truth, config, categories.get(stem)))
+        results.append(evaluate_image(stem, junctions, pairs, slot_scores, truth, config, categories.get(stem), image))
     return results, skipped

@@ -185,13 +185,13 @@ def detect_and_score(index: SampleIndex, options: DetectorOptions, detector_conf
             loaded, bad = load_samples(list(batch))
             skipped.extend(bad)
             detections = detector.detect_batch([image for _, image, _ in loaded])
-            for (sample, _, truth), detection in zip(loaded, detections):
+            for (sample, image, truth), detection in zip(loaded, detections):
                 stem = sample.image_path.stem
                 slots = scored_slots(detection, config.score_threshold, sweep_config)
                 write_json(predictions_dir / f"{stem}.json",
                            prediction_dict(detection.junctions, slots, detection.image_size))
                 results.append(evaluate_image(stem, detection.junctions, slots.pairs, slots.score, truth, config,
-                                              sample.category))
+                                              sample.category, image))
             progress.update(len(batch))
     return ImageRun(results, skipped, model)
 

@@ -156,6 +156,9 @@ def test_detect_and_score_writes_predictions_that_score_the_same_as_files(
     rescored, skipped = score_prediction_files(root, predictions, "testing", CONFIG)
     assert skipped == [f"{root / 'testing' / 'all' / 'broken.json'}: no prediction broken.json in {predictions}"]
     again = summarise(rescored, CONFIG.score_threshold)
+    # Both read the image, so both count every label by its paint contrast, alike.
+    assert [sum(labels for labels, _ in r.junction_errors.by_contrast) for r in run.results] == [2, 2]
+    assert [r.junction_errors for r in rescored] == [r.junction_errors for r in run.results]
     for kind in ("junctions", "slots"):
         assert getattr(again, kind).operating == getattr(summary, kind).operating
         assert getattr(again, kind).average_precision == pytest.approx(getattr(summary, kind).average_precision)

@@ -97,6 +97,11 @@ def test_gt_pred_end_to_end_with_categories_and_skipped_files(tmp_path: Path, ca
     assert sum(v for k, v in errors.items() if k.startswith("missed_")) == j["false_negatives"] == 1
     assert sum(v for k, v in errors.items() if k.startswith("false_")) == j["false_positives"] == 1
     assert "missed junctions 1:" in printed and "false junctions 1:" in printed
+    # The images are beside the labels, so the misses are counted by paint contrast: flat grey, no paint.
+    labels = j["true_positives"] + j["false_negatives"]
+    assert (errors["contrast_under_20_labels"], errors["contrast_under_20_missed"]) == (labels, 1)
+    assert errors["contrast_20_to_40_labels"] == errors["contrast_over_40_labels"] == 0
+    assert f"missed by paint contrast (grey levels): under 20 1 of {labels}" in printed
     assert any(line.startswith("skipped ") and "stray.json" in line for line in printed.splitlines())
 
     # Now give the broken label a prediction: the bad label is reported by name, the rest still scored.
