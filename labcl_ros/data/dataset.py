@@ -144,7 +144,9 @@ class GridTargets:
     `shape_known` and `direction_known` are 1 where the label says the shape or the direction;
     position-only labels (PSDet) leave them 0, and the losses that need them skip those cells.
     `labelled` is 1 where the label speaks for the cell at all; the training views set it to 0 in
-    a band where the labels are silent (labcl_ros.training.augment.labelled_cells)."""
+    a band where the labels are silent (labcl_ros.training.augment.labelled_cells). `weight` scales
+    a cell's junction-vs-background loss: 1 unless a view weighs faint junctions more
+    (labcl_ros.training.data.faint_paint_weights)."""
 
     junction: np.ndarray  # (rows, columns) float32, 1 where a junction falls in the cell
     shape: np.ndarray  # (rows, columns) int64, 0 = T, 1 = L (valid where junction == 1 and shape_known)
@@ -153,6 +155,7 @@ class GridTargets:
     shape_known: np.ndarray  # (rows, columns) float32
     direction_known: np.ndarray  # (rows, columns) float32
     labelled: np.ndarray  # (rows, columns) float32, 1 everywhere unless a view says otherwise
+    weight: np.ndarray  # (rows, columns) float32, 1 everywhere unless a view says otherwise
 
 
 def make_grid_targets(junctions: Junctions, grid_size: int | tuple[int, int]) -> GridTargets:
@@ -181,6 +184,7 @@ def make_grid_targets(junctions: Junctions, grid_size: int | tuple[int, int]) ->
         shape_known=np.zeros((rows, columns), np.float32),
         direction_known=np.zeros((rows, columns), np.float32),
         labelled=np.ones((rows, columns), np.float32),
+        weight=np.ones((rows, columns), np.float32),
     )
     targets.junction[row, col] = 1.0
     targets.shape[row, col] = np.where(shape_known, shape, 0)

@@ -15,8 +15,8 @@ though junctions are painted there, and a model that learned those cells as back
 as misses that grow towards the edge.
 
 Where the image is at hand, the misses are counted by the paint's contrast at the label too
-(`paint_contrast`: under 20, 20 to 40, 40 grey levels and more): worn, faint paint is where the
-shipped model loses most of its synthetic test junctions, and a user's own data shows whether
+(`labcl_ros.data.paint.paint_contrast`: under 20, 20 to 40, 40 grey levels and more): worn, faint
+paint is where the shipped model loses most of its synthetic test junctions, and a user's own data shows whether
 that is what limits recall there.
 """
 
@@ -41,9 +41,6 @@ BORDER_BAND_NAMES = (f"under {BORDER_BANDS_PX[0]:.0f} px", f"{BORDER_BANDS_PX[0]
 CONTRAST_BANDS = (20.0, 40.0)
 CONTRAST_BAND_NAMES = (f"under {CONTRAST_BANDS[0]:.0f}", f"{CONTRAST_BANDS[0]:.0f} to {CONTRAST_BANDS[1]:.0f}",
                        f"{CONTRAST_BANDS[1]:.0f} and more")
-# paint_contrast's windows at 600 px: the paint at the junction, and the ground around it.
-PAINT_RADIUS_PX = 6
-GROUND_RADIUS_PX = 20
 
 
 @dataclass
@@ -154,23 +151,6 @@ def border_band(junctions: Junctions) -> np.ndarray:
     """Each junction's border-distance band: 0, 1 or 2 for under, between and over BORDER_BANDS_PX."""
     distance = np.minimum.reduce([junctions.x, junctions.y, 1.0 - junctions.x, 1.0 - junctions.y]) * PS2_IMAGE_SIZE
     return np.searchsorted(np.asarray(BORDER_BANDS_PX), distance, side="right")
-
-
-def paint_contrast(image: np.ndarray, junctions: Junctions) -> np.ndarray:
-    """Each junction's paint contrast in grey levels (the mean of the colour channels): the 90th
-    percentile of the window of PAINT_RADIUS_PX around it (the brightest paint there) minus the
-    median of the window of GROUND_RADIUS_PX (mostly ground), both at 600 px and scaled with the
-    image. Markings are brighter than the ground, so faint or worn paint scores low."""
-    grey = image.astype(np.float32).mean(axis=2) if image.ndim == 3 else image.astype(np.float32)
-    height, width = grey.shape
-    scale = width / PS2_IMAGE_SIZE
-    paint, ground = (max(1, round(r * scale)) for r in (PAINT_RADIUS_PX, GROUND_RADIUS_PX))
-    x = np.clip(np.round(junctions.x * width).astype(int), 0, width - 1)
-    y = np.clip(np.round(junctions.y * height).astype(int), 0, height - 1)
-    # One label at a time: a few per image, and the windows are clipped at the border.
-    return np.array([np.percentile(grey[max(v - paint, 0):v + paint + 1, max(u - paint, 0):u + paint + 1], 90)
-                     - np.median(grey[max(v - ground, 0):v + ground + 1, max(u - ground, 0):u + ground + 1])
-                     for u, v in zip(x, y)], dtype=np.float64).reshape(-1)
 
 
 def format_errors(errors: JunctionErrors, config: EvalConfig, image_px: float = 600.0) -> str:

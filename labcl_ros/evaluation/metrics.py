@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from labcl_ros.data.labels import GroundTruth
-from labcl_ros.evaluation.errors import JunctionErrors, junction_errors, paint_contrast
+from labcl_ros.data.paint import paint_contrast
+from labcl_ros.evaluation.errors import JunctionErrors, junction_errors
 from labcl_ros.evaluation.matching import EvalConfig, MatchResult, match_junctions, match_slots, slot_ends
 from labcl_ros.structures import Junctions
 

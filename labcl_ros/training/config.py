@@ -70,6 +70,11 @@ class LossConfig:
     # The contrastive denominator (see labcl_ros.training.losses): "bcl", BCL's reference code,
     # which leaves the anchor out of its own class's term, or "printed", eq. 1 and 2 as printed.
     denominator: str = "bcl"
+    # L_LC_id weighs a junction cell this many times where its paint, as the view shows it, stands
+    # fewer than `faint_paint_contrast` grey levels over the ground (labcl_ros.data.paint): worn,
+    # faint paint is most of what the detector misses. 1 weighs every cell alike.
+    faint_paint_weight: float = 1.0
+    faint_paint_contrast: float = 20.0
 
     def validate(self) -> None:
         if self.denominator not in DENOMINATORS:
@@ -80,6 +85,8 @@ class LossConfig:
             raise ConfigError(f"loss.hard_negative_fraction = {self.hard_negative_fraction} is outside [0, 1]")
         if self.bank_size < 0:
             raise ConfigError(f"loss.bank_size must be >= 0, got {self.bank_size}")
+        if not self.faint_paint_weight > 0:
+            raise ConfigError(f"loss.faint_paint_weight must be positive, got {self.faint_paint_weight}")
         if self.background_anchors is not None and self.background_anchors < 1:
             raise ConfigError(f"loss.background_anchors must be >= 1 or null, got {self.background_anchors}")
         for name, value in dataclasses.asdict(self.weights).items():

@@ -17,6 +17,7 @@ from torch.utils.data import Dataset, DistributedSampler, Sampler
 
 from labcl_ros.data.dataset import Sample, find_samples, load_sample, load_samples, make_grid_targets
 from labcl_ros.data.labels import GroundTruth
+from labcl_ros.data.paint import paint_contrast
 from labcl_ros.data.psdet import (
     CANVAS,
     DEFAULT_VAL_DRIVES,
@@ -34,9 +35,9 @@ from labcl_ros.data.psdet import (
 )
 from labcl_ros.data.pseudo_labels import paint_directions, side_normal
 from labcl_ros.model.network import ModelConfig
-from labcl_ros.structures import SHAPE_L
+from labcl_ros.structures import SHAPE_L, Junctions
 from labcl_ros.training.augment import labelled_cells, photometric, random_strip_view, random_view, view_affine
-from labcl_ros.training.config import DataSource, TrainConfig
+from labcl_ros.training.config import DataSource, LossConfig, TrainConfig
 
 
 @dataclass
@@ -269,7 +270,27 @@ def class_frequencies(samples: list[LoadedSample], model: ModelConfig) -> dict[s
     return {"id": [1.0 - q_id, q_id], "shape": [1.0 - q_l, q_l]}
 
 
-TARGET_NAMES = ("junction", "shape", "offset", "direction", "shape_known", "direction_known", "labelled")
+TARGET_NAMES = ("junction", "shape", "offset", "direction", "shape_known", "direction_known", "labelled", "weight")
+
+
+def faint_paint_weights(image: np.ndarray, junctions: Junctions, grid: tuple[int, int], loss: LossConfig
+                        ) -> np.ndarray:
+    """(rows, columns) cell weights of a view: `loss.faint_paint_weight` at each junction cell whose
+    paint contrast in the view (as the network sees it, after the colour jitter and blur) is under
+    `loss.faint_paint_contrast` grey levels, 1 elsewhere. The cell keeps its first junction, as
+    `make_grid_targets` does."""
+    columns, rows = grid
+    weights = np.ones((rows, columns), np.float32)
+    inside = np.nonzero((junctions.x >= 0) & (junctions.x < 1) & (junctions.y >= 0) & (junctions.y < 1))[0]
+    if loss.faint_paint_weight == 1.0 or not len(inside):
+        return weights
+    kept = junctions.select(inside)
+    faint = paint_contrast(image, kept) < loss.faint_paint_contrast
+    order = np.arange(len(kept))[::-1]  # numpy's last write wins: the first junction of a cell
+    col = np.floor(kept.x * columns).astype(np.int64)[order]
+    row = np.floor(kept.y * rows).astype(np.int64)[order]
+    weights[row, col] = np.where(faint[order], loss.faint_paint_weight, 1.0)
+    return weights
 
 
 class ViewDataset(Dataset):
@@ -311,6 +332,7 @@ class ViewDataset(Dataset):
                 window = labelled_cells(view.affine, (image.shape[1], image.shape[0]), (width, height), grid,
                                         item.label_window)
                 target.labelled = np.maximum(window, target.junction)  # a labelled junction always teaches
+            target.weight = faint_paint_weights(view.image, view.junctions, grid, self.config.loss)
             images.append(view.image)
             targets.append(target)
         batch = {"images": torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2)}  # (V, 3, H, W) uint8 RGB

@@ -168,11 +168,16 @@ def _matmul(a: torch.Tensor, b: torch.Tensor, bf16: bool) -> torch.Tensor:
     return (a.bfloat16() @ b.bfloat16()).float()
 
 
-def logit_compensated_ce(logits: torch.Tensor, labels: torch.Tensor, log_prior: torch.Tensor) -> torch.Tensor:
-    """Cross entropy of (N, K) logits plus log q_k (eq. 4); zero for no cells."""
+def logit_compensated_ce(logits: torch.Tensor, labels: torch.Tensor, log_prior: torch.Tensor,
+                         weight: torch.Tensor | None = None) -> torch.Tensor:
+    """Cross entropy of (N, K) logits plus log q_k (eq. 4); zero for no cells. `weight` (N,)
+    scales each cell's term of the mean (all ones: eq. 4 itself)."""
     if len(logits) == 0:
         return _zero(logits)
-    return F.cross_entropy(logits.float() + log_prior.to(logits.device).float(), labels)
+    compensated = logits.float() + log_prior.to(logits.device).float()
+    if weight is None:
+        return F.cross_entropy(compensated, labels)
+    return (F.cross_entropy(compensated, labels, reduction="none") * weight.float()).mean()
 
 
 def regression_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

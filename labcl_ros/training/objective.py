@@ -67,7 +67,8 @@ class Objective:
     def detection(self, out: dict[str, torch.Tensor], targets: dict[str, torch.Tensor], b: int
                   ) -> dict[str, torch.Tensor]:
         """Every labelled cell teaches junction vs background and every junction cell its offset;
-        shape and direction only where the label gives them (position-only labels mask them out)."""
+        shape and direction only where the label gives them (position-only labels mask them out);
+        faint junction cells weigh `faint_paint_weight` in L_LC_id."""
         is_junction = targets["junction"][:b].reshape(-1) > 0
         labelled = targets["labelled"][:b].reshape(-1) > 0
         shape_known = is_junction & (targets["shape_known"][:b].reshape(-1) > 0)
@@ -77,7 +78,8 @@ class Objective:
         offset, direction = _cells(out["offset"][:b]), _cells(out["direction"][:b])
         return {
             "lc_sh": logit_compensated_ce(sh_logits, targets["shape"][:b].reshape(-1)[shape_known], self.log_q_sh),
-            "lc_id": logit_compensated_ce(id_logits[labelled], is_junction[labelled].long(), self.log_q_id),
+            "lc_id": logit_compensated_ce(id_logits[labelled], is_junction[labelled].long(), self.log_q_id,
+                                          targets["weight"][:b].reshape(-1)[labelled]),
             # Eq. 5 as two means, over the junction cells and over those with a direction: the same
             # as eq. 5 where every label has a direction.
             "reg": (regression_loss(offset[is_junction], _cells(targets["offset"][:b])[is_junction])

@@ -5,9 +5,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
-from labcl_ros.evaluation.errors import JunctionErrors, format_errors, junction_errors, paint_contrast
+from labcl_ros.evaluation.errors import JunctionErrors, format_errors, junction_errors
 from labcl_ros.evaluation.matching import EvalConfig, match_junctions
 from labcl_ros.structures import SHAPE_L, SHAPE_T, Junctions
 
@@ -25,18 +24,6 @@ def junctions(rows: list[tuple[float, float, float, int, float]]) -> Junctions:
 def errors(predicted: Junctions, labelled: Junctions, config: EvalConfig = CONFIG,
            contrast: np.ndarray | None = None) -> JunctionErrors:
     return junction_errors(predicted, labelled, match_junctions(predicted, labelled, config), config, contrast)
-
-
-def painted_l(size: int, corners: list[tuple[int, int, int]], ground: int = 90) -> np.ndarray:
-    """A flat grey BGR image with an L of 6 px wide lines, 40 px long, at each (x, y, brightness
-    above the ground) in 600 px coordinates, drawn at `size`."""
-    image = np.full((size, size, 3), ground, np.uint8)
-    scale = size / 600
-    for x, y, above in corners:
-        x0, y0, half, length = (round(v * scale) for v in (x, y, 3, 40))
-        image[y0 - half:y0 + half, x0 - half:x0 + length] = ground + above  # along x
-        image[y0 - half:y0 + length, x0 - half:x0 + half] = ground + above  # along y
-    return image
 
 
 def test_each_miss_and_each_false_detection_gets_its_class() -> None:
@@ -109,21 +96,6 @@ def test_misses_are_counted_by_the_labels_distance_from_the_border() -> None:
     assert "missed by distance from the border: under 60 px 1 of 2 (50.0 %), 60 to 100 px 1 of 1 (100.0 %)" in text
     assert "100 px and more 1 of 2 (50.0 %)" in text
     assert "60 to 100 px 0 of 0," in format_errors(JunctionErrors(), CONFIG)
-
-
-def test_paint_contrast_is_the_markings_brightness_over_the_ground() -> None:
-    corners = [(100, 100, 60), (300, 300, 15), (500, 200, 0)]
-    labelled = junctions([(x, y, 0, SHAPE_L, 1) for x, y, _ in corners])
-    for size in (600, 300):  # the windows scale with the image
-        measured = paint_contrast(painted_l(size, corners), labelled)
-        assert measured == pytest.approx([60, 15, 0])
-    # Grey levels are the mean of the channels, so the channel order does not matter.
-    tinted = painted_l(600, corners)
-    tinted[..., 0] = 90
-    assert paint_contrast(tinted, labelled) == pytest.approx([40, 10, 0])
-    # Windows are clipped at the border; no labels, no numbers.
-    assert paint_contrast(painted_l(600, [(4, 4, 50)]), junctions([(4, 4, 0, SHAPE_L, 1)])) == pytest.approx([50])
-    assert paint_contrast(painted_l(600, []), Junctions.empty()).shape == (0,)
 
 
 def test_misses_are_counted_by_the_paint_contrast_when_it_was_measured() -> None:

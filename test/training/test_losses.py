@@ -180,6 +180,19 @@ def test_logit_compensated_cross_entropy_matches_eq_4() -> None:
     assert logit_compensated_ce(torch.zeros(0, 2), torch.zeros(0, dtype=torch.long), log_q).item() == 0.0
 
 
+def test_weighted_cells_scale_their_own_terms_of_the_mean() -> None:
+    generator = torch.Generator().manual_seed(2)
+    logits = torch.randn(5, 2, generator=generator)
+    labels = torch.tensor([1, 0, 0, 1, 0])
+    log_q = torch.tensor([0.8, 0.2]).log()
+    each = torch.stack([logit_compensated_ce(logits[k:k + 1], labels[k:k + 1], log_q) for k in range(5)])
+    assert logit_compensated_ce(logits, labels, log_q, torch.ones(5)).item() == pytest.approx(
+        logit_compensated_ce(logits, labels, log_q).item(), abs=1e-6)
+    weight = torch.tensor([3.0, 1.0, 1.0, 1.0, 1.0])
+    assert logit_compensated_ce(logits, labels, log_q, weight).item() == pytest.approx(
+        float((each * weight).sum() / 5), abs=1e-6)
+
+
 def test_regression_loss_matches_eq_5() -> None:
     generator = torch.Generator().manual_seed(2)
     predicted, target = torch.rand(5, 4, generator=generator), torch.rand(5, 4, generator=generator)

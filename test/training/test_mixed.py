@@ -18,14 +18,15 @@ from labcl_ros.config import ConfigError
 from labcl_ros.data.dataset import make_grid_targets
 from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
 from labcl_ros.model.network import TRAINING_ONLY_PREFIXES, LaBCLNet
-from labcl_ros.structures import SHAPE_UNKNOWN
-from labcl_ros.training.config import DataSource
+from labcl_ros.structures import SHAPE_L, SHAPE_UNKNOWN, Junctions
+from labcl_ros.training.config import DataSource, LossConfig
 from labcl_ros.training.data import (
     TARGET_NAMES,
     MixedSampler,
     _load_strips,
     canvas_image,
     class_frequencies,
+    faint_paint_weights,
     load_sources,
     strip_view_width,
 )
@@ -257,6 +258,48 @@ def test_cells_in_the_unlabelled_border_teach_neither_junction_nor_background(ma
         plain.splits.train)))
     with pytest.raises(ConfigError, match="unlabelled_border is for PS2.0-format labels"):
         DataSource("strips", "psdet", unlabelled_border=0.1).validate()
+
+
+def test_junction_cells_with_faint_paint_in_the_view_weigh_more() -> None:
+    """A 128 px view on a 8 x 8 grid: grey ground with a bright square (40 levels over it) and a
+    faint one (10 levels), in separate cells, a cell holding first the bright then the faint
+    junction, and one junction outside the view."""
+    image = np.full((128, 128, 3), 90, np.uint8)
+    for (u, v), above in (((20, 20), 40), ((84, 52), 10), ((100, 100), 40), ((104, 104), 10)):
+        image[v - 2:v + 3, u - 2:u + 3] = 90 + above
+    points = np.array([(20, 20), (84, 52), (100, 100), (104, 104), (140, 20)], np.float64) / 128
+    count = len(points)
+    junctions = Junctions(points[:, 0], points[:, 1], np.zeros(count), np.full(count, SHAPE_L, np.int64),
+                          np.ones(count))
+    weights = faint_paint_weights(image, junctions, (8, 8), LossConfig(faint_paint_weight=3.0))
+    expected = np.ones((8, 8), np.float32)
+    expected[3, 5] = 3.0  # the faint square's cell; the shared cell keeps its first, bright, junction
+    assert np.array_equal(weights, expected)
+    assert np.all(faint_paint_weights(image, junctions, (8, 8), LossConfig()) == 1.0)  # the default: off
+    with pytest.raises(ConfigError, match="faint_paint_weight must be positive"):
+        LossConfig(faint_paint_weight=0.0).validate()
+
+
+def test_the_faint_weight_reaches_the_targets_and_scales_the_junction_gradient(make_config, synthetic_data: Path,
+                                                                              tmp_path: Path) -> None:
+    # Every junction counts as faint under a contrast floor of 256 grey levels.
+    config = make_config(loss=LossConfig(bank_size=32, faint_paint_weight=3.0, faint_paint_contrast=256.0))
+    trainer = Trainer(config, synthetic_data, tmp_path, progress=False, log=quiet)
+    images, targets, b = _view_major(_batch(trainer))
+    junction = targets["junction"] > 0
+    assert junction.any()
+    assert torch.all(targets["weight"][junction] == 3.0) and torch.all(targets["weight"][~junction] == 1.0)
+    out = trainer.model(images, contrastive=False)
+    leaf = out["id_logits"].detach().requires_grad_()
+
+    def gradient(weight: torch.Tensor) -> torch.Tensor:
+        loss = trainer.objective.detection({**out, "id_logits": leaf}, {**targets, "weight": weight}, b)["lc_id"]
+        return torch.autograd.grad(loss, leaf)[0].permute(0, 2, 3, 1).abs().sum(-1)
+
+    weighted, plain = gradient(targets["weight"]), gradient(torch.ones_like(targets["weight"]))
+    rows = (torch.arange(len(images)) < b)[:, None, None]
+    assert torch.allclose(weighted[junction & rows], 3 * plain[junction & rows])
+    assert torch.allclose(weighted[~junction & rows], plain[~junction & rows])
 
 
 def test_hard_negatives_never_come_from_the_unlabelled_border(make_config, synthetic_data: Path,
