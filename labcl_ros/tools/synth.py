@@ -1,12 +1,15 @@
 """`labcl_synth`: synthetic PS2.0-like around-view parking scenes in PS2.0's own layout.
 
-  labcl_synth --out DIR --count N --seed S [--test-fraction F] [--workers K]   write a dataset
+  labcl_synth --out DIR --count N --seed S [--test-fraction F] [--workers K] [--near-car F]
+                                                                              write a dataset
   labcl_synth --stats DIR [--split training|testing]                          label statistics vs PS2.0
   labcl_synth --sheet FILE.jpg --seed S [--count N]                           a contact sheet of images 0..N-1
 
 The dataset holds `training/*.jpg|json` and `testing/all/*.jpg|json` (600 x 600 JPEG, raw DMPR
 label JSON), so every loader of the project reads it like PS2.0. Image i depends only on
 (seed, i): the same seed gives the same files, whatever the count or the number of workers.
+`--near-car F` makes that share of the scenes run their slot rows along the ego car's very side,
+junctions touching it, as real images show them (the default 0 gives the scenes of before).
 """
 
 from __future__ import annotations
@@ -34,6 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--test-fraction", type=float, default=0.0,
                         help="share of images written to testing/all instead of training (default 0)")
     parser.add_argument("--workers", type=int, default=1, help="rendering processes (default 1)")
+    parser.add_argument("--near-car", type=float, default=0.0, metavar="F",
+                        help="share of scenes whose slot rows run along the ego car's side (default 0)")
     parser.add_argument("--split", choices=("training", "testing"), default="training",
                         help="split to summarise with --stats (default training)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -50,9 +55,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.count is None or args.count < 1:
         print(f"{PROG}: error: --out needs --count N with N >= 1", file=sys.stderr)
         return 2
-    if not 0.0 <= args.test_fraction <= 1.0:
-        print(f"{PROG}: error: --test-fraction must be between 0 and 1, got {args.test_fraction}", file=sys.stderr)
-        return 2
+    for option, share in (("--test-fraction", args.test_fraction), ("--near-car", args.near_car)):
+        if not 0.0 <= share <= 1.0:
+            print(f"{PROG}: error: {option} must be between 0 and 1, got {share}", file=sys.stderr)
+            return 2
     if args.workers < 1:
         print(f"{PROG}: error: --workers must be >= 1, got {args.workers}", file=sys.stderr)
         return 2
@@ -63,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         summary = generate_dataset(args.out, args.count, args.seed, args.test_fraction,
-                                   progress=not args.no_progress, workers=args.workers)
+                                   progress=not args.no_progress, workers=args.workers, near_car=args.near_car)
     except OSError as exc:
         print(f"{PROG}: error: cannot write {args.out}: {exc.strerror or exc}", file=sys.stderr)
         return 1

@@ -43,10 +43,10 @@ def scene_name(index: int) -> str:
     return f"synth_{index:06d}"
 
 
-def _write_one(args: tuple[Path, int, int, float]) -> tuple[bool, int, int]:
-    out_dir, seed, index, test_fraction = args
+def _write_one(args: tuple[Path, int, int, float, float]) -> tuple[bool, int, int]:
+    out_dir, seed, index, test_fraction, near_car = args
     rng = scene_rng(seed, index)
-    scene: Scene = render_scene(rng)
+    scene: Scene = render_scene(rng, near_car)
     testing = is_test_image(seed, index, test_fraction)
     test_dir, train_dir = out_dir / "testing" / "all", out_dir / "training"
     folder, other = (test_dir, train_dir) if testing else (train_dir, test_dir)
@@ -65,17 +65,19 @@ def _write_one(args: tuple[Path, int, int, float]) -> tuple[bool, int, int]:
 
 
 def generate_dataset(out_dir: Path, count: int, seed: int, test_fraction: float = 0.0, progress: bool = True,
-                     workers: int = 1) -> SynthSummary:
-    """Render `count` scenes into `out_dir`; `workers` > 1 renders in that many processes."""
+                     workers: int = 1, near_car: float = 0.0) -> SynthSummary:
+    """Render `count` scenes into `out_dir`; `workers` > 1 renders in that many processes;
+    `near_car` is the share of near-car scenes (`sample_layout`)."""
     out_dir = Path(out_dir)
     if count < 0:
         raise ValueError(f"count must be >= 0, got {count}")
-    if not 0.0 <= test_fraction <= 1.0:
-        raise ValueError(f"test_fraction must be in [0, 1], got {test_fraction}")
+    for name, share in (("test_fraction", test_fraction), ("near_car", near_car)):
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"{name} must be in [0, 1], got {share}")
     (out_dir / "training").mkdir(parents=True, exist_ok=True)
     if test_fraction > 0:
         (out_dir / "testing" / "all").mkdir(parents=True, exist_ok=True)
-    jobs = [(out_dir, seed, i, test_fraction) for i in range(count)]
+    jobs = [(out_dir, seed, i, test_fraction, near_car) for i in range(count)]
     summary = SynthSummary(out_dir, 0, 0, 0, 0)
     bar = tqdm(total=count, desc="synth", unit="img", disable=not progress)
     if workers > 1:

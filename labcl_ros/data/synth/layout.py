@@ -25,6 +25,10 @@ LABEL_MIN, LABEL_MAX = 41.0, 559.0
 # The black ego-car rectangle (x0, y0, x1, y1) and how far junctions keep from it.
 EGO_CAR = (250.0, 175.0, 350.0, 425.0)
 EGO_MARGIN = 12.0
+# A near-car scene's rows run this far (px) from the lane through the car's centre, from the
+# car's side outwards, and its junctions may touch the car: real images show them there (the car
+# drives close past the entrances), and the other scenes keep rows 70 px out and EGO_MARGIN clear.
+NEAR_CAR_OFFSET = ((EGO_CAR[2] - EGO_CAR[0]) / 2, 70.0)
 MIN_JUNCTION_DISTANCE = 40.0
 
 # PS2.0 junctions per image (training split): count -> images.
@@ -109,12 +113,15 @@ def _lane_angle(rng: np.random.Generator) -> float:
     return np.pi / 2 + offset
 
 
-def _sample_row(rng: np.random.Generator, lane: np.ndarray, side: int) -> Row:
+def _sample_row(rng: np.random.Generator, lane: np.ndarray, side: int, near_car: bool) -> Row:
     kind = int(rng.choice([SLOT_PERPENDICULAR, SLOT_PARALLEL, SLOT_SLANTED], p=[0.40, 0.50, 0.10]))
     bins = PARALLEL_LENGTH_BINS if kind == SLOT_PARALLEL else PERPENDICULAR_LENGTH_BINS
     spacing = _from_bins(rng, bins)
     lateral = _normal(lane)  # lane rotated by -90: the right-hand side for a lane pointing down
-    offset = rng.uniform(70.0, 200.0) if kind != SLOT_PARALLEL else rng.uniform(70.0, 170.0)
+    if near_car:
+        offset = rng.uniform(*NEAR_CAR_OFFSET)
+    else:
+        offset = rng.uniform(70.0, 200.0) if kind != SLOT_PARALLEL else rng.uniform(70.0, 170.0)
     centre = np.array([IMAGE_SIZE / 2, IMAGE_SIZE / 2]) + side * offset * lateral
     # The entrance runs along +lane on the right side and -lane on the left, so n points outward.
     entrance = lane * side
@@ -194,10 +201,10 @@ def _labels(rows: list[Row]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
             np.concatenate(slots).reshape(-1, 2).astype(np.int64), np.concatenate(angles), np.concatenate(kinds))
 
 
-def _acceptable(rows: list[Row], xy: np.ndarray) -> bool:
+def _acceptable(rows: list[Row], xy: np.ndarray, ego_margin: float) -> bool:
     painted = np.concatenate([row.xy for row in rows])
     in_view = np.all((painted > -20) & (painted < IMAGE_SIZE + 20), axis=1)
-    if np.any(_in_ego_zone(painted[in_view], EGO_MARGIN)):
+    if np.any(_in_ego_zone(painted[in_view], ego_margin)):
         return False
     if len(xy) > 1:
         d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
@@ -207,9 +214,15 @@ def _acceptable(rows: list[Row], xy: np.ndarray) -> bool:
     return True
 
 
-def sample_layout(rng: np.random.Generator) -> Layout:
+def sample_layout(rng: np.random.Generator, near_car: float = 0.0) -> Layout:
     """A random layout with PS2.0's junction count distribution (the closest found when no
-    layout in MAX_LAYOUT_TRIES has the drawn count, which practically never happens)."""
+    layout in MAX_LAYOUT_TRIES has the drawn count, which practically never happens); with
+    probability `near_car` a near-car layout (NEAR_CAR_OFFSET). At 0 no draw is made for it, so a
+    seed gives the scenes it gave before the option."""
+    if not 0.0 <= near_car <= 1.0:
+        raise ValueError(f"near_car must be in [0, 1], got {near_car}")
+    near = near_car > 0 and rng.random() < near_car
+    margin = 0.0 if near else EGO_MARGIN
     counts = np.array(list(JUNCTION_COUNT_HISTOGRAM))
     weights = np.array(list(JUNCTION_COUNT_HISTOGRAM.values()), dtype=np.float64)
     target = int(rng.choice(counts, p=weights / weights.sum()))
@@ -218,9 +231,9 @@ def sample_layout(rng: np.random.Generator) -> Layout:
         lane_angle = _lane_angle(rng)
         lane = np.array([np.cos(lane_angle), np.sin(lane_angle)])
         sides = [int(rng.choice([-1, 1]))] if rng.random() < 0.5 else [-1, 1]
-        rows = [_sample_row(rng, lane, side) for side in sides]
+        rows = [_sample_row(rng, lane, side, near) for side in sides]
         labels = _labels(rows)
-        if not _acceptable(rows, labels[0]) or len(labels[0]) == 0:
+        if not _acceptable(rows, labels[0], margin) or len(labels[0]) == 0:
             continue
         layout = Layout(*labels, rows=rows, lane_direction=lane)
         # PS2.0 images with several junctions seldom hold one without a partner (about 5 %).

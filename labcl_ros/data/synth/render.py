@@ -641,8 +641,8 @@ def paint_scene(layout: Layout, rng: np.random.Generator) -> np.ndarray:
     return np.clip(image * 255.0, 0, 255).astype(np.uint8)
 
 
-def render_scene(rng: np.random.Generator) -> Scene:
-    """A random scene: layout, labels and its rendered image."""
-    layout = sample_layout(rng)
+def render_scene(rng: np.random.Generator, near_car: float = 0.0) -> Scene:
+    """A random scene: layout, labels and its rendered image (`near_car`: see `sample_layout`)."""
+    layout = sample_layout(rng, near_car)
     image = paint_scene(layout, rng)
     return Scene(image, layout.junctions(), layout.slots, layout.slot_angles)

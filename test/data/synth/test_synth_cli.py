@@ -28,6 +28,7 @@ def test_writes_a_dataset_and_prints_its_statistics(tmp_path: Path, capsys: pyte
 @pytest.mark.parametrize("argv, message", [
     (["--out", "{tmp}/ds"], "--count"),
     (["--out", "{tmp}/ds", "--count", "2", "--test-fraction", "1.5"], "--test-fraction"),
+    (["--out", "{tmp}/ds", "--count", "2", "--near-car", "-0.1"], "--near-car"),
     (["--out", "{tmp}/ds", "--count", "2", "--workers", "0"], "--workers"),
     (["--out", "{tmp}/file", "--count", "2"], "not a folder"),
     (["--stats", "{tmp}/missing"], "not found"),

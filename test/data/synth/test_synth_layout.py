@@ -41,6 +41,21 @@ def test_junctions_inside_the_label_window_and_clear_of_the_ego_car(layouts: lis
             assert d[np.triu_indices(len(d), 1)].min() >= MIN_JUNCTION_DISTANCE
 
 
+def test_near_car_layouts_touch_the_car_and_never_reach_under_it() -> None:
+    x0, y0, x1, y1 = EGO_CAR
+    distances = []
+    for i in range(60):
+        xy = sample_layout(np.random.default_rng((8, i)), near_car=1.0).xy
+        assert not np.any((xy[:, 0] > x0) & (xy[:, 0] < x1) & (xy[:, 1] > y0) & (xy[:, 1] < y1))
+        beside = np.hypot(np.maximum(np.maximum(x0 - xy[:, 0], xy[:, 0] - x1), 0),
+                          np.maximum(np.maximum(y0 - xy[:, 1], xy[:, 1] - y1), 0))
+        distances.append(beside.min())
+    # Most of them hold a junction closer than the default margin keeps any (none in the 400 above).
+    assert np.mean(np.array(distances) < EGO_MARGIN) > 0.3
+    with pytest.raises(ValueError, match="near_car"):
+        sample_layout(np.random.default_rng(0), near_car=1.5)
+
+
 def _slot_geometry(layout: Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     a, b = layout.slots[:, 0], layout.slots[:, 1]
     e = layout.xy[b] - layout.xy[a]
