@@ -161,8 +161,8 @@ class TrainConfig:
     lr_decay_at: list[float] = field(default_factory=lambda: [0.8, 0.9])
     lr_decay_factor: float = 0.1
     # Learning-rate factors by parameter-name prefix, such as {"backbone.layer3.1.": 10.0} for a
-    # block grown by --init, which starts from scratch inside a trained network. The schedule
-    # scales every group alike.
+    # block grown by --init, which starts as (near) identity inside a trained network and has
+    # everything still to learn. The schedule scales every group alike.
     lr_factors: dict[str, float] = field(default_factory=dict)
     # The scale of a grown block's last batch norm when --init deepens the backbone: 0 starts the
     # network exactly as the model it grew from, but at 0 the scale gets no steady gradient.
