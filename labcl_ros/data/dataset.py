@@ -158,10 +158,12 @@ class GridTargets:
     weight: np.ndarray  # (rows, columns) float32, 1 everywhere unless a view says otherwise
 
 
-def make_grid_targets(junctions: Junctions, grid_size: int | tuple[int, int]) -> GridTargets:
+def make_grid_targets(junctions: Junctions, grid_size: int | tuple[int, int],
+                      weights: np.ndarray | None = None) -> GridTargets:
     """Targets on a G x G grid, or on (columns, rows) for a view that is not square.
 
     Junctions outside [0, 1) are dropped; of two junctions in one cell the first is kept.
+    `weights` (one per junction) fill the `weight` target at their cells (default 1).
     Unknown shapes (SHAPE_UNKNOWN) and directions (NaN) get target 0 and a 0 in their mask.
     Directions are normalised-space angles in `junctions`; the targets hold them in pixels (cells
     are square), which is the same angle on a square grid and the true one on a narrow grid."""
@@ -195,4 +197,6 @@ def make_grid_targets(junctions: Junctions, grid_size: int | tuple[int, int]) ->
     targets.direction[0, row, col] = np.where(direction_known, np.cos(safe), 0.0)
     targets.direction[1, row, col] = np.where(direction_known, np.sin(safe), 0.0)
     targets.direction_known[row, col] = direction_known
+    if weights is not None:
+        targets.weight[row, col] = np.asarray(weights, np.float32)[inside][order]
     return targets

@@ -273,24 +273,14 @@ def class_frequencies(samples: list[LoadedSample], model: ModelConfig) -> dict[s
 TARGET_NAMES = ("junction", "shape", "offset", "direction", "shape_known", "direction_known", "labelled", "weight")
 
 
-def faint_paint_weights(image: np.ndarray, junctions: Junctions, grid: tuple[int, int], loss: LossConfig
-                        ) -> np.ndarray:
-    """(rows, columns) cell weights of a view: `loss.faint_paint_weight` at each junction cell whose
-    paint contrast in the view (as the network sees it, after the colour jitter and blur) is under
-    `loss.faint_paint_contrast` grey levels, 1 elsewhere. The cell keeps its first junction, as
-    `make_grid_targets` does."""
-    columns, rows = grid
-    weights = np.ones((rows, columns), np.float32)
-    inside = np.nonzero((junctions.x >= 0) & (junctions.x < 1) & (junctions.y >= 0) & (junctions.y < 1))[0]
-    if loss.faint_paint_weight == 1.0 or not len(inside):
-        return weights
-    kept = junctions.select(inside)
-    faint = paint_contrast(image, kept) < loss.faint_paint_contrast
-    order = np.arange(len(kept))[::-1]  # numpy's last write wins: the first junction of a cell
-    col = np.floor(kept.x * columns).astype(np.int64)[order]
-    row = np.floor(kept.y * rows).astype(np.int64)[order]
-    weights[row, col] = np.where(faint[order], loss.faint_paint_weight, 1.0)
-    return weights
+def faint_paint_weights(image: np.ndarray, junctions: Junctions, loss: LossConfig) -> np.ndarray | None:
+    """Per-junction loss weights of a view: `loss.faint_paint_weight` where the paint contrast in
+    the view (as the network sees it, after the colour jitter and blur) is under
+    `loss.faint_paint_contrast` grey levels, 1 elsewhere; None when the option is off."""
+    if loss.faint_paint_weight == 1.0:
+        return None
+    faint = paint_contrast(image, junctions) < loss.faint_paint_contrast
+    return np.where(faint, loss.faint_paint_weight, 1.0)
 
 
 class ViewDataset(Dataset):
@@ -327,12 +317,12 @@ class ViewDataset(Dataset):
                                          self.colour)
             else:
                 view = random_view(image, item.truth.junctions, width, rng, self.config.augment, self.colour)
-            target = make_grid_targets(view.junctions, grid)
+            target = make_grid_targets(view.junctions, grid,
+                                       faint_paint_weights(view.image, view.junctions, self.config.loss))
             if item.label_window is not None:
                 window = labelled_cells(view.affine, (image.shape[1], image.shape[0]), (width, height), grid,
                                         item.label_window)
                 target.labelled = np.maximum(window, target.junction)  # a labelled junction always teaches
-            target.weight = faint_paint_weights(view.image, view.junctions, grid, self.config.loss)
             images.append(view.image)
             targets.append(target)
         batch = {"images": torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2)}  # (V, 3, H, W) uint8 RGB

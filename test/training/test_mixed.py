@@ -271,11 +271,12 @@ def test_junction_cells_with_faint_paint_in_the_view_weigh_more() -> None:
     count = len(points)
     junctions = Junctions(points[:, 0], points[:, 1], np.zeros(count), np.full(count, SHAPE_L, np.int64),
                           np.ones(count))
-    weights = faint_paint_weights(image, junctions, (8, 8), LossConfig(faint_paint_weight=3.0))
+    weights = faint_paint_weights(image, junctions, LossConfig(faint_paint_weight=3.0))
     expected = np.ones((8, 8), np.float32)
     expected[3, 5] = 3.0  # the faint square's cell; the shared cell keeps its first, bright, junction
-    assert np.array_equal(weights, expected)
-    assert np.all(faint_paint_weights(image, junctions, (8, 8), LossConfig()) == 1.0)  # the default: off
+    assert np.array_equal(make_grid_targets(junctions, (8, 8), weights).weight, expected)
+    assert faint_paint_weights(image, junctions, LossConfig()) is None  # the default: off
+    assert np.all(make_grid_targets(junctions, (8, 8)).weight == 1.0)
     with pytest.raises(ConfigError, match="faint_paint_weight must be positive"):
         LossConfig(faint_paint_weight=0.0).validate()
 
