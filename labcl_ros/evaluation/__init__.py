@@ -1,7 +1,7 @@
 """The PS2.0 evaluation protocol (DMPR-PS, LaB-CL): matching, precision, recall, 11-point AP; and
 position-only junction scoring for labels without shape or direction (PSDet). The runs over a
 dataset behind `labcl_eval` are in `runs` (detect and score) and `prediction_files` (score another
-detector's files), imported from there."""
+detector's files), and the paired comparison of two models in `compare`, imported from there."""
 
 from labcl_ros.evaluation.matching import EvalConfig, MatchResult, match_junctions, match_slots, slot_ends
 from labcl_ros.evaluation.metrics import (

@@ -1,6 +1,6 @@
 """`labcl_eval`: score parking-slot detections with the PS2.0 protocol of DMPR-PS and LaB-CL.
 
-Four modes:
+Four modes (the two that detect can also compare with a baseline model):
   labcl_eval --data DIR --checkpoint PATH --out DIR   detect with the `Detector`, then score
   labcl_eval --gt DIR --pred DIR [--out DIR]          score prediction files of any detector
   labcl_eval --psdet DIR --checkpoint PATH [--out DIR]  detect on PSDet strips, score positions only
@@ -25,6 +25,11 @@ car, detected there, its junctions mapped back to the strip and scored by positi
 (labcl_ros.evaluation.positions: 10 px, one to one; the decoder's top and bottom band left out),
 with a row per drive and an overall row.
 
+--baseline PATH (or `shipped`) detects the same images with a second model and prints, per kind,
+both operating points and the F1 difference with its interval from a paired bootstrap over the
+images (labcl_ros.evaluation.compare), in blocks of --bootstrap-block consecutive images within
+each drive or category: a difference whose interval holds zero is not shown by these images.
+
 --pseudo-directions runs no model: it reads junction directions from the paint as training does
 for PSDet strips (labcl_ros.data.pseudo_labels) and scores them against the labels of --data
 (error per category), or counts how many --psdet junctions get one (per drive).
@@ -39,12 +44,22 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 from labcl_ros.config import BACKENDS, ConfigError, DetectorConfig, from_dict, load_yaml
 from labcl_ros.data.dataset import summarise_skipped
 from labcl_ros.data.labels import write_json
 from labcl_ros.data.psdet import DEFAULT_VAL_DRIVES
+from labcl_ros.evaluation.compare import (
+    BootstrapConfig,
+    Comparison,
+    compare_kind,
+    comparison_dict,
+    format_comparisons,
+    scored_images,
+    scored_strips,
+)
 from labcl_ros.evaluation.errors import JunctionErrors, format_errors
 from labcl_ros.evaluation.matching import EvalConfig
 from labcl_ros.evaluation.metrics import ImageResult, summarise, summarise_by_category
@@ -78,6 +93,7 @@ from labcl_ros.evaluation.runs import (
 )
 
 PROG = "labcl_eval"
+PSDET_BLOCK = 10
 
 
 def load_detector_params(path: str | Path) -> DetectorConfig:
@@ -112,6 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
                "  labcl_eval --gt ps2.0 --pred runs/eval/predictions --out runs/rescore\n"
                "  labcl_eval --psdet ../shared/psdet --checkpoint model.pt --max-per-drive 100\n"
                "  labcl_eval --data val --checkpoint model.pt --out runs/val --sweep 0.9 0.95 0.98 0.99\n"
+               "  labcl_eval --psdet ../shared/psdet --checkpoint runs/x/best.pt --baseline shipped\n"
                "  labcl_eval --pseudo-directions --data data_synth_test",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -140,6 +157,16 @@ def build_parser() -> argparse.ArgumentParser:
                             f"(default: the validation drives {', '.join(DEFAULT_VAL_DRIVES)})")
     psdet.add_argument("--max-per-drive", type=int, default=None, metavar="N",
                        help="score N strips per drive, spread evenly over it (its frames are consecutive)")
+    compare = parser.add_argument_group("compare with a baseline model (with --data or --psdet)")
+    compare.add_argument("--baseline", default=None, metavar="PATH",
+                         help="a second checkpoint, or 'shipped' for the shipped model: detect the same images "
+                              "with it and print the F1 difference with a paired-bootstrap interval")
+    compare.add_argument("--bootstrap-block", type=int, default=None, metavar="N",
+                         help="images drawn together: N consecutive images by name within each drive or "
+                              f"category (default: {PSDET_BLOCK} with --psdet, whose frames are consecutive video; "
+                              "1 with --data)")
+    compare.add_argument("--resamples", type=int, default=BootstrapConfig.resamples, metavar="N",
+                         help=f"bootstrap draws (default: {BootstrapConfig.resamples})")
     pseudo = parser.add_argument_group("check the direction pseudo-labels (no model)")
     pseudo.add_argument("--pseudo-directions", action="store_true",
                         help="read directions from the paint as training does for PSDet strips: with --data score "
@@ -186,6 +213,12 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--psdet takes --max-per-drive, not --max-images")
     if args.max_per_drive is not None and args.max_per_drive < 1:
         parser.error("--max-per-drive must be at least 1")
+    if args.baseline is None and (args.bootstrap_block is not None or args.resamples != BootstrapConfig.resamples):
+        parser.error("--bootstrap-block and --resamples go with --baseline")
+    if args.baseline is not None and (scoring or args.pseudo_directions):
+        parser.error("--baseline goes with --data or --psdet (it detects with a second model)")
+    if args.baseline == "shipped" and args.checkpoint is None:
+        parser.error("--baseline shipped needs --checkpoint: the candidate is the shipped model already")
     try:
         if args.pseudo_directions:
             _check_pseudo_directions(args)
@@ -197,11 +230,13 @@ def main(argv: list[str] | None = None) -> int:
         floor = min(args.sweep_floor, threshold, *(args.sweep or []))
         config = EvalConfig(score_threshold=threshold, sweep_floor=floor)
         config.validate()
+        bootstrap = _bootstrap_config(args)
         print(f"operating threshold: score >= {threshold:g} ({source})")
         if args.psdet is not None:
-            _psdet_detect_and_score(args, detector_config, config, source)
+            _psdet_detect_and_score(args, detector_config, config, source, bootstrap)
             return 0
         params = str(args.params) if args.params else None
+        comparison = None
         if args.data is not None:
             run = detect_and_score(sample_index(args.data, args.split, args.max_images), _detector_options(args),
                                    detector_config, config, args.out / "predictions")
@@ -209,12 +244,20 @@ def main(argv: list[str] | None = None) -> int:
             sources = {"mode": "detect", "checkpoint": str(run.model.checkpoint), "data": str(args.data),
                        "split": args.split, "params": params, "device": run.model.device,
                        "backend": run.model.backend}
+            if bootstrap is not None:
+                baseline = detect_and_score(sample_index(args.data, args.split, args.max_images),
+                                            _baseline_options(args), detector_config, config,
+                                            args.out / "baseline" / "predictions")
+                comparison = ComparisonReport.of(
+                    [compare_kind(kind, scored_images(baseline.results, kind), scored_images(results, kind),
+                                  threshold, bootstrap) for kind in KINDS], bootstrap, "category")
+                sources["baseline"] = str(baseline.model.checkpoint)
         else:
             results, skipped = score_prediction_files(args.gt, args.pred, args.split, config, args.max_images)
             sources = {"mode": "score", "gt": str(args.gt), "pred": str(args.pred), "split": args.split,
                        "params": params}
         sources["threshold_source"] = source
-        _report(args, config, results, skipped, sources)
+        _report(args, config, results, skipped, sources, comparison)
     except (EvalError, ConfigError, FileNotFoundError, OSError) as exc:
         hint = " (this is the shipped model; pass --checkpoint PATH)" if isinstance(exc, ShippedModelError) else ""
         print(f"{PROG}: error: {exc}{hint}", file=sys.stderr)
@@ -241,10 +284,46 @@ def _detector_options(args: argparse.Namespace) -> DetectorOptions:
                            batch_size=args.batch_size)
 
 
+def _baseline_options(args: argparse.Namespace) -> DetectorOptions:
+    checkpoint = None if args.baseline == "shipped" else Path(args.baseline)
+    return dataclasses.replace(_detector_options(args), checkpoint=checkpoint)
+
+
+def _bootstrap_config(args: argparse.Namespace) -> BootstrapConfig | None:
+    """None without --baseline."""
+    if args.baseline is None:
+        return None
+    block = args.bootstrap_block
+    if block is None:
+        block = PSDET_BLOCK if args.psdet is not None else 1
+    config = BootstrapConfig(resamples=args.resamples, block=block)
+    config.validate()
+    return config
+
+
+@dataclass
+class ComparisonReport:
+    """What --baseline adds: a printed table and summary.json's "comparison" entry."""
+
+    text: str
+    entry: dict
+
+    @classmethod
+    def of(cls, comparisons: list[Comparison], bootstrap: BootstrapConfig, group_title: str) -> ComparisonReport:
+        return cls(format_comparisons(comparisons, bootstrap, group_title),
+                   {"comparison": [comparison_dict(c, bootstrap) for c in comparisons]})
+
+
 def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorConfig, config: EvalConfig,
-                            threshold_source: str) -> None:
+                            threshold_source: str, bootstrap: BootstrapConfig | None) -> None:
     selection = select_strips(args.psdet, args.drives, args.max_per_drive)
     run = detect_and_score_strips(selection, _detector_options(args), detector_config, config)
+    comparison = None
+    if bootstrap is not None:
+        baseline = detect_and_score_strips(selection, _baseline_options(args), detector_config, config)
+        comparison = ComparisonReport.of(
+            [compare_kind("positions", scored_strips(baseline.results), scored_strips(run.results),
+                          config.score_threshold, bootstrap)], bootstrap, "drive")
     overall = summarise_positions(run.results, config.score_threshold)
     by_drive = summarise_positions_by_group(run.results, config.score_threshold)
     print(format_positions(overall, by_drive, run.position_config))
@@ -255,6 +334,8 @@ def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorC
              for t in args.sweep or []]
     if sweep:
         print(format_sweep(sweep))
+    if comparison is not None:
+        print(comparison.text)
     _print_skipped(run.skipped, args.out)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
@@ -266,7 +347,10 @@ def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorC
                    "threshold_source": threshold_source, "sweep_floor": config.sweep_floor,
                    **position_summary_dict(overall, by_drive, run.position_config),
                    "directions_against_pseudo_labels": [row.as_dict() for row in run.directions],
-                   "sweep": sweep, "skipped": run.skipped}
+                   "sweep": sweep, "skipped": run.skipped,
+                   **(comparison.entry if comparison is not None else {})}
+        if comparison is not None:
+            summary["baseline"] = str(baseline.model.checkpoint)
         write_json(args.out / "summary.json", summary)
         print(f"wrote {args.out / 'summary.json'}")
 
@@ -297,7 +381,7 @@ def _print_skipped(skipped: list[str], out: Path | None) -> None:
 
 
 def _report(args: argparse.Namespace, config: EvalConfig, results: list[ImageResult], skipped: list[str],
-            sources: dict) -> None:
+            sources: dict, comparison: ComparisonReport | None = None) -> None:
     if not results:
         raise EvalError(f"no image could be scored ({len(skipped)} files skipped)")
     overall = summarise(results, config.score_threshold)
@@ -314,12 +398,15 @@ def _report(args: argparse.Namespace, config: EvalConfig, results: list[ImageRes
         sweep.append(sweep_row(t, {kind: getattr(at, kind).operating for kind in KINDS}))
     if sweep:
         print(format_sweep(sweep))
+    if comparison is not None:
+        print(comparison.text)
     _print_skipped(skipped, args.out)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         write_json(args.out / "summary.json",
                    {**summary_dict(overall, by_category, config, skipped, sources),
-                    "junction_errors": dataclasses.asdict(errors), "sweep": sweep})
+                    "junction_errors": dataclasses.asdict(errors), "sweep": sweep,
+                    **(comparison.entry if comparison is not None else {})})
         pr_figure(overall).savefig(args.out / "pr_curve.png")
         print(f"wrote {args.out / 'summary.json'} and {args.out / 'pr_curve.png'}")
 

@@ -245,6 +245,33 @@ def test_real_samples_scored_against_themselves_are_perfect(real_samples: Path, 
         assert summary[kind]["average_precision"] == pytest.approx(1.0)
 
 
+def test_baseline_compares_two_models_on_the_same_images(tmp_path: Path, tiny_checkpoint: Path,
+                                                         capsys: pytest.CaptureFixture) -> None:
+    data, out = tmp_path / "ps", tmp_path / "out"
+    make_dataset(data, {"indoor": ["i1", "i2"], "outdoor": ["o1"]})
+    assert main(["--data", str(data), "--checkpoint", str(tiny_checkpoint), "--out", str(out), "--device", "cpu",
+                 "--baseline", str(tiny_checkpoint), "--threshold", "0.05", "--resamples", "300"]) == 0
+    printed = capsys.readouterr().out
+    assert "paired bootstrap, 300 draws of the 3 images by category" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["baseline"] == str(tiny_checkpoint)
+    assert sorted(p.name for p in (out / "baseline" / "predictions").iterdir()) == ["i1.json", "i2.json", "o1.json"]
+    assert [c["kind"] for c in summary["comparison"]] == ["junctions", "slots"]
+    for entry in summary["comparison"]:  # one model against itself: the same counts, no difference
+        kind = summary[entry["kind"]]
+        assert entry["candidate"]["true_positives"] == entry["baseline"]["true_positives"] == kind["true_positives"]
+        assert entry["candidate"]["false_positives"] == kind["false_positives"]
+        assert entry["f1_difference"] in (0.0, None) and entry["verdict"] in ("not shown", "undefined")
+        assert entry["block"] == 1 and entry["resamples"] == 300
+
+    assert main(["--data", str(data), "--checkpoint", str(tiny_checkpoint), "--out", str(out), "--device", "cpu",
+                 "--baseline", str(tiny_checkpoint), "--bootstrap-block", "0"]) == 2
+    assert "block = 0" in capsys.readouterr().err
+    assert main(["--data", str(data), "--checkpoint", str(tiny_checkpoint), "--out", str(out), "--device", "cpu",
+                 "--baseline", str(tmp_path / "absent.pt")]) == 2
+    assert "absent.pt" in capsys.readouterr().err
+
+
 def test_missing_checkpoint_is_one_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     make_dataset(tmp_path / "ps", {"indoor": ["i1"]})
     missing = tmp_path / "nope.pt"
@@ -274,6 +301,10 @@ def test_no_labels_or_missing_folders_are_clear_errors(tmp_path: Path, capsys: p
     ["--gt", "a", "--pred", "b", "--sweep", "1.5"],
     ["--data", "c", "--out", "d", "--drives", "all"],
     ["--pseudo-directions", "--gt", "a", "--pred", "b"],
+    ["--data", "c", "--out", "d", "--bootstrap-block", "5"],
+    ["--psdet", "p", "--resamples", "500"],
+    ["--gt", "a", "--pred", "b", "--baseline", "m.pt"],
+    ["--data", "c", "--out", "d", "--baseline", "shipped"],
 ])
 def test_bad_argument_combinations_exit_with_usage(argv: list[str], capsys: pytest.CaptureFixture) -> None:
     with pytest.raises(SystemExit) as exit_info:
@@ -417,6 +448,28 @@ def test_psdet_with_the_shipped_model_prints_rows_per_drive_and_a_consistent_sum
     assert at_threshold["positions"]["precision"] == summary["overall"]["precision"]
     assert at_threshold["positions"]["recall"] == summary["overall"]["recall"]
     assert low["threshold"] == 0.2 and low["positions"]["recall"] >= at_threshold["positions"]["recall"]
+
+
+def test_psdet_baseline_is_compared_in_blocks_of_consecutive_frames_by_drive(
+        tmp_path: Path, tiny_checkpoint: Path, capsys: pytest.CaptureFixture) -> None:
+    root, out = tmp_path / "psdet", tmp_path / "out"
+    make_psdet(root)
+    assert main(["--psdet", str(root), "--checkpoint", str(tiny_checkpoint), "--baseline", "shipped",
+                 "--drives", "all", "--device", "cpu", "--out", str(out), "--bootstrap-block", "2"]) == 0
+    printed = capsys.readouterr().out
+    # Oblique 3 strips in 2 blocks, Grass 2 readable strips in 1.
+    assert "of 3 blocks of 2 consecutive images by drive" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["baseline"] == str(SHIPPED_MODEL) and summary["checkpoint"] == str(tiny_checkpoint)
+    (entry,) = summary["comparison"]
+    assert entry["kind"] == "positions" and entry["images"] == 5 and entry["units"] == 3
+    assert entry["candidate"]["true_positives"] == summary["overall"]["true_positives"]
+    assert entry["candidate"]["false_positives"] == summary["overall"]["false_positives"]
+    # The baseline's counts are the shipped model's own run.
+    assert main(["--psdet", str(root), "--drives", "all", "--device", "cpu", "--out", str(tmp_path / "shipped")]) == 0
+    shipped = json.loads((tmp_path / "shipped" / "summary.json").read_text())["overall"]
+    assert entry["baseline"]["true_positives"] == shipped["true_positives"]
+    assert entry["baseline"]["false_positives"] == shipped["false_positives"]
 
 
 def test_psdet_maps_canvas_detections_back_to_the_strip(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
