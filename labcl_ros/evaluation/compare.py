@@ -12,6 +12,7 @@ Pure numpy, no ROS imports.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -21,7 +22,6 @@ from labcl_ros.config import ConfigError
 from labcl_ros.evaluation.matching import MatchResult
 from labcl_ros.evaluation.metrics import ImageResult, OperatingPoint, operating_point
 from labcl_ros.evaluation.positions import PositionResult
-from labcl_ros.evaluation.report import f1_score
 
 
 @dataclass(frozen=True)
@@ -58,7 +58,7 @@ class Comparison:
     num_units: int  # the blocks the bootstrap drew
     baseline: OperatingPoint
     candidate: OperatingPoint
-    f1_difference: float | None  # candidate minus baseline; None where an F1 is undefined
+    f1_difference: float | None  # candidate minus baseline; None where nothing was labelled or predicted
     interval: tuple[float, float] | None  # of the difference, at the config's confidence
     candidate_better: float | None  # share of the draws where the candidate's F1 is higher
 
@@ -142,8 +142,9 @@ def compare_kind(kind: str, baseline: Sequence[ScoredImage], candidate: Sequence
     counts_b = counts_at([b.match for _, b in pairs], threshold)
     point_a = operating_point(MatchResult.pool([a.match for a, _ in pairs]), threshold)
     point_b = operating_point(MatchResult.pool([b.match for _, b in pairs]), threshold)
-    f1_a, f1_b = f1_score(point_a), f1_score(point_b)
-    difference = None if f1_a is None or f1_b is None else f1_b - f1_a
+    # From the counts, as the draws: a model that predicts nothing where there are labels has F1 0.
+    difference = float(_f1(counts_b.sum(axis=0)) - _f1(counts_a.sum(axis=0)))
+    difference = difference if math.isfinite(difference) else None
     interval, better = None, None
     if difference is not None:
         draws = (resampled_f1(counts_b, unit_of, unit_group, config)
@@ -158,7 +159,7 @@ def compare_kind(kind: str, baseline: Sequence[ScoredImage], candidate: Sequence
 
 def comparison_dict(comparison: Comparison, config: BootstrapConfig) -> dict:
     def point(p: OperatingPoint) -> dict:
-        return {"precision": p.precision, "recall": p.recall, "f1": f1_score(p), "true_positives": p.true_positives,
+        return {"precision": p.precision, "recall": p.recall, "f1": point_f1(p), "true_positives": p.true_positives,
                 "false_positives": p.false_positives, "false_negatives": p.false_negatives}
 
     return {"kind": comparison.kind, "images": comparison.num_images, "units": comparison.num_units,
@@ -169,12 +170,19 @@ def comparison_dict(comparison: Comparison, config: BootstrapConfig) -> dict:
             "confidence": config.confidence, "seed": config.seed}
 
 
+def point_f1(point: OperatingPoint) -> float | None:
+    """2 TP / (2 TP + FP + FN): 0 for a model that predicts nothing where there are labels; None
+    where nothing was labelled or predicted."""
+    value = float(_f1(np.array([point.true_positives, point.false_positives, point.false_negatives])))
+    return value if math.isfinite(value) else None
+
+
 def _signed(value: float | None) -> str:
     return "n/a" if value is None else f"{value:+.4f}"
 
 
 def _prf(point: OperatingPoint) -> str:
-    cells = [point.precision, point.recall, f1_score(point)]
+    cells = [point.precision, point.recall, point_f1(point)]
     return " / ".join("n/a" if c is None else f"{c:.3f}" for c in cells)
 
 

@@ -140,3 +140,12 @@ def test_the_table_and_the_dict_say_the_same() -> None:
     assert "12 blocks of 5 consecutive images by drive" in text
     row = next(line for line in text.splitlines() if line.startswith("positions"))
     assert f"{comparison.f1_difference:+.4f}" in row and comparison.verdict() in row
+
+
+def test_a_model_that_predicts_nothing_has_f1_zero_not_undefined() -> None:
+    baseline = [image(f"{k:03d}", found=1, false=0, labels=1) for k in range(50)]
+    silent = [image(f"{k:03d}", found=0, false=0, labels=1) for k in range(50)]
+    comparison = compare_kind("junctions", baseline, silent, 0.98)
+    assert comparison.candidate.precision is None  # nothing predicted: precision undefined
+    assert comparison.f1_difference == -1.0 and comparison.verdict() == "baseline better"
+    assert comparison_dict(comparison, BootstrapConfig())["candidate"]["f1"] == 0.0
