@@ -83,6 +83,7 @@ from labcl_ros.evaluation.report import (
 from labcl_ros.evaluation.runs import (
     DetectorOptions,
     EvalError,
+    ModelUsed,
     ShippedModelError,
     detect_and_score,
     detect_and_score_strips,
@@ -238,20 +239,18 @@ def main(argv: list[str] | None = None) -> int:
         params = str(args.params) if args.params else None
         comparison = None
         if args.data is not None:
-            run = detect_and_score(sample_index(args.data, args.split, args.max_images), _detector_options(args),
-                                   detector_config, config, args.out / "predictions")
+            index = sample_index(args.data, args.split, args.max_images)
+            run = detect_and_score(index, _detector_options(args), detector_config, config, args.out / "predictions")
             results, skipped = run.results, run.skipped
             sources = {"mode": "detect", "checkpoint": str(run.model.checkpoint), "data": str(args.data),
                        "split": args.split, "params": params, "device": run.model.device,
                        "backend": run.model.backend}
             if bootstrap is not None:
-                baseline = detect_and_score(sample_index(args.data, args.split, args.max_images),
-                                            _baseline_options(args), detector_config, config,
+                baseline = detect_and_score(index, _baseline_options(args), detector_config, config,
                                             args.out / "baseline" / "predictions")
                 comparison = ComparisonReport.of(
                     [compare_kind(kind, scored_images(baseline.results, kind), scored_images(results, kind),
-                                  threshold, bootstrap) for kind in KINDS], bootstrap, "category")
-                sources["baseline"] = str(baseline.model.checkpoint)
+                                  threshold, bootstrap) for kind in KINDS], bootstrap, "category", baseline.model)
         else:
             results, skipped = score_prediction_files(args.gt, args.pred, args.split, config, args.max_images)
             sources = {"mode": "score", "gt": str(args.gt), "pred": str(args.pred), "split": args.split,
@@ -306,12 +305,14 @@ class ComparisonReport:
     """What --baseline adds: a printed table and summary.json's "comparison" entry."""
 
     text: str
-    entry: dict
+    entry: dict  # the baseline's checkpoint and the comparison of each kind
 
     @classmethod
-    def of(cls, comparisons: list[Comparison], bootstrap: BootstrapConfig, group_title: str) -> ComparisonReport:
+    def of(cls, comparisons: list[Comparison], bootstrap: BootstrapConfig, group_title: str,
+           baseline: ModelUsed) -> ComparisonReport:
         return cls(format_comparisons(comparisons, bootstrap, group_title),
-                   {"comparison": [comparison_dict(c, bootstrap) for c in comparisons]})
+                   {"baseline": str(baseline.checkpoint),
+                    "comparison": [comparison_dict(c, bootstrap) for c in comparisons]})
 
 
 def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorConfig, config: EvalConfig,
@@ -323,7 +324,7 @@ def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorC
         baseline = detect_and_score_strips(selection, _baseline_options(args), detector_config, config)
         comparison = ComparisonReport.of(
             [compare_kind("positions", scored_strips(baseline.results), scored_strips(run.results),
-                          config.score_threshold, bootstrap)], bootstrap, "drive")
+                          config.score_threshold, bootstrap)], bootstrap, "drive", baseline.model)
     overall = summarise_positions(run.results, config.score_threshold)
     by_drive = summarise_positions_by_group(run.results, config.score_threshold)
     print(format_positions(overall, by_drive, run.position_config))
@@ -349,8 +350,6 @@ def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorC
                    "directions_against_pseudo_labels": [row.as_dict() for row in run.directions],
                    "sweep": sweep, "skipped": run.skipped,
                    **(comparison.entry if comparison is not None else {})}
-        if comparison is not None:
-            summary["baseline"] = str(baseline.model.checkpoint)
         write_json(args.out / "summary.json", summary)
         print(f"wrote {args.out / 'summary.json'}")
 
