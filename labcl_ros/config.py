@@ -53,9 +53,9 @@ class DecodeConfig:
     nms_distance: float = 0.0625
 
     def validate(self) -> None:
-        _check_range("score_threshold", self.score_threshold, 0.0, 1.0)
-        _check_range("boundary", self.boundary, 0.0, 0.49)
-        _check_range("nms_distance", self.nms_distance, 0.0, 1.0)
+        check_range("score_threshold", self.score_threshold, 0.0, 1.0)
+        check_range("boundary", self.boundary, 0.0, 0.49)
+        check_range("nms_distance", self.nms_distance, 0.0, 1.0)
 
 
 @dataclass
@@ -81,16 +81,16 @@ class SlotConfig:
     def validate(self) -> None:
         for name in ("perpendicular", "parallel"):
             lo, hi = getattr(self, f"{name}_min_sq"), getattr(self, f"{name}_max_sq")
-            _check_range(f"{name}_min_sq", lo, 0.0, 2.0)
-            _check_range(f"{name}_max_sq", hi, 0.0, 2.0)
+            check_range(f"{name}_min_sq", lo, 0.0, 2.0)
+            check_range(f"{name}_max_sq", hi, 0.0, 2.0)
             if lo > hi:
                 raise ConfigError(f"{name}_min_sq ({lo}) is larger than {name}_max_sq ({hi})")
-        _check_range("third_point_dot", self.third_point_dot, -1.0, 1.0)
-        _check_range("bridge_angle", self.bridge_angle, 0.0, math.pi)
-        _check_range("separator_angle", self.separator_angle, 0.0, math.pi)
-        _check_range("slanted_angle", self.slanted_angle, 0.0, math.pi / 2)
+        check_range("third_point_dot", self.third_point_dot, -1.0, 1.0)
+        check_range("bridge_angle", self.bridge_angle, 0.0, math.pi)
+        check_range("separator_angle", self.separator_angle, 0.0, math.pi)
+        check_range("slanted_angle", self.slanted_angle, 0.0, math.pi / 2)
         for kind in ("perpendicular", "parallel", "slanted"):
-            _check_range(f"depth_{kind}_m", getattr(self, f"depth_{kind}_m"), 0.0, 50.0)
+            check_range(f"depth_{kind}_m", getattr(self, f"depth_{kind}_m"), 0.0, 50.0)
 
 
 @dataclass
@@ -103,7 +103,7 @@ class GeometryConfig:
     origin_v: float = -1.0
 
     def validate(self) -> None:
-        _check_range("metres_per_pixel", self.metres_per_pixel, 1e-6, 10.0)
+        check_range("metres_per_pixel", self.metres_per_pixel, 1e-6, 10.0)
 
 
 @dataclass
@@ -118,7 +118,7 @@ class DetectorConfig:
         self.geometry.validate()
 
 
-def _check_range(name: str, value: float, lo: float, hi: float) -> None:
+def check_range(name: str, value: float, lo: float, hi: float) -> None:
     if not isinstance(value, (int, float)) or isinstance(value, bool) or math.isnan(value):
         raise ConfigError(f"{name} must be a number, got {short_repr(value)}")
     if not lo <= value <= hi:

@@ -175,13 +175,16 @@ class Detector:
         """Packed float32 (B, 6, G, G) prediction map of a preprocessed batch."""
         return self.backend(batch)
 
-    def detect(self, image: np.ndarray) -> Detection:
-        return self.detect_batch([image])[0]
+    def detect(self, image: np.ndarray, config: DetectorConfig | None = None) -> Detection:
+        return self.detect_batch([image], config)[0]
 
-    def detect_batch(self, images: Sequence[np.ndarray]) -> list[Detection]:
+    def detect_batch(self, images: Sequence[np.ndarray], config: DetectorConfig | None = None) -> list[Detection]:
+        """`config` overrides the detector's own for this call (the tracker decodes down to its
+        candidate threshold); one config serves the whole batch, even if the detector's is
+        swapped meanwhile."""
         if len(images) == 0:
             return []
-        config = self._config  # one config for the whole batch, even if it is swapped meanwhile
+        config = config or self._config
         t0 = time.perf_counter()
         batch = self.preprocess(images)
         t1 = time.perf_counter()

@@ -46,10 +46,17 @@ def pixels_to_vehicle(u: np.ndarray, v: np.ndarray, config: GeometryConfig,
     return (v0 - np.asarray(v)) * config.metres_per_pixel, (u0 - np.asarray(u)) * config.metres_per_pixel
 
 
-def pixel_yaw_to_vehicle(angle: np.ndarray) -> np.ndarray:
-    """A pixel-space angle (atan2(dv, du)) as a REP 103 yaw: (du, dv) maps to (x, y) = (-dv, -du)."""
-    return np.arctan2(-np.cos(angle), -np.sin(angle))
+def vehicle_to_pixels(x: np.ndarray, y: np.ndarray, config: GeometryConfig,
+                      image_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Metres in the vehicle frame to pixel coordinates (the inverse of `pixels_to_vehicle`)."""
+    u0, v0 = origin_pixel(config, image_size)
+    return u0 - np.asarray(y) / config.metres_per_pixel, v0 - np.asarray(x) / config.metres_per_pixel
 
+
+def pixel_yaw_to_vehicle(angle: np.ndarray) -> np.ndarray:
+    """A pixel-space angle (atan2(dv, du)) as a REP 103 yaw: (du, dv) maps to (x, y) = (-dv, -du).
+    The swap is its own inverse, so the same function turns a yaw back into a pixel angle."""
+    return np.arctan2(-np.cos(angle), -np.sin(angle))
 
 @dataclass(frozen=True)
 class SlotGeometry:
