@@ -39,6 +39,7 @@ setup(
     entry_points={
         "console_scripts": [
             "labcl_node = labcl_ros.tools.node:main",
+            "labcl_lifecycle_node = labcl_ros.tools.lifecycle_node:main",
             "labcl_train = labcl_ros.tools.train:main",
             "labcl_eval = labcl_ros.tools.eval:main",
             "labcl_replay = labcl_ros.tools.replay:main",

@@ -95,16 +95,29 @@ def _median_p95(values: deque) -> tuple[float, float]:
     return float(median), float(p95)
 
 
-def diagnostic_array(snapshot: StatisticsSnapshot, header: Header, name: str, info: dict[str, str]) -> DiagnosticArray:
-    """One status: WARN when frames were rejected since the last report, else OK. `info` adds
-    fixed key/values (model, device, backend, topic, reliability)."""
-    if snapshot.rejected_since_last:
+# What a node that is not active is doing (lifecycle states; labcl_node is always active).
+STATE_MESSAGES = {
+    "unconfigured": "unconfigured: no model loaded",
+    "inactive": "inactive: model loaded, not subscribed to images",
+    "finalized": "finalized: shut down",
+}
+
+
+def diagnostic_array(snapshot: StatisticsSnapshot, header: Header, name: str, info: dict[str, str],
+                     state: str = "active") -> DiagnosticArray:
+    """One status: the lifecycle `state` (a value too) when it is not active; while active WARN
+    when frames were rejected since the last report, else OK. `info` adds fixed key/values
+    (model, device, backend, topic, reliability)."""
+    if state != "active":
+        level, message = DiagnosticStatus.OK, STATE_MESSAGES.get(state, state)
+    elif snapshot.rejected_since_last:
         level, message = DiagnosticStatus.WARN, f"{snapshot.rejected_since_last} frames rejected since the last report"
     elif snapshot.received == 0:
         level, message = DiagnosticStatus.OK, "waiting for images"
     else:
         level, message = DiagnosticStatus.OK, "running"
     values = {
+        "state": state,
         "input_rate_hz": f"{snapshot.input_rate_hz:.2f}",
         "processed_rate_hz": f"{snapshot.processed_rate_hz:.2f}",
         "frames_received": str(snapshot.received),

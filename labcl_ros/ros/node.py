@@ -4,21 +4,28 @@ PoseArray) and for RViz (MarkerArray), a debug image and /diagnostics out. All d
 
 The subscription callback only hands the newest message to a worker thread (an older one still
 waiting is dropped and counted), so a slow model never builds a queue and latency stays bounded.
+
+`SlotDetectionMixin` is all of it in four steps (configure, activate, deactivate, cleanup), shared
+by `LabclNode`, which runs the first two in its constructor, and by the managed
+`LabclLifecycleNode` (lifecycle_node.py), which runs them on lifecycle transitions.
 """
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 from dataclasses import dataclass
 
 import rclpy
+import torch
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 from std_msgs.msg import Header
@@ -67,58 +74,152 @@ class LatestFrame:
             frame, self._frame = self._frame, None
             return None if self._closed else frame
 
-    def close(self) -> None:
+    def close(self) -> bool:
+        """Wake the worker to end; True when a frame it had not taken yet is discarded."""
         with self._ready:
             self._closed = True
             self._ready.notify_all()
+            return self._frame is not None
 
 
-class LabclNode(Node):
+class SlotDetectionMixin:
+    """What labcl_node and labcl_lifecycle_node share, mixed into an rclpy Node or LifecycleNode.
+
+    The constructor declares the parameters and starts /diagnostics (in every state). Then:
+    `_configure` checks the parameters, loads the model and creates the outputs; `_activate`
+    starts the worker and subscribes; `_deactivate` unsubscribes and stops the worker;
+    `_cleanup` destroys the outputs and releases the model. Inputs are made in `_create_inputs`
+    and outputs in `_create_outputs` only, so a lifecycle node's outputs are lifecycle publishers.
+    """
+
+    # The lifecycle node lets read-only parameters (model_path, device, backend, ...) change while
+    # unconfigured; labcl_node declares them read only.
+    SETTABLE_WHILE_UNCONFIGURED = False
+
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        for spec in PARAMETERS:
-            self.declare_parameter(spec.name, spec.default, spec.descriptor())
         try:
+            for spec in PARAMETERS:
+                self.declare_parameter(spec.name, spec.default, spec.descriptor(self.SETTABLE_WHILE_UNCONFIGURED))
             # A misspelt name in a params file would otherwise be ignored without a word.
             unknown = sorted(name for name in self._parameter_overrides if not self.has_parameter(name))
             if unknown:
                 raise ConfigError(f"unknown parameter '{unknown[0]}' for {NODE_NAME} (from --params-file or -p; "
                                   f"known: {', '.join(spec.name for spec in PARAMETERS)})")
-            self._settings = settings_from_values(self._parameter_values())
-            # CheckpointError / DeviceError at start: a node without its model must not run.
-            self.detector = Detector(self._settings.model_path or None, self._settings.detector,
-                                     self._settings.device, self._settings.require_device,
-                                     self._settings.backend)
         except Exception:
             super().destroy_node()  # no half-made node left in the graph (its parameter services)
             raise
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
+        self.detector: Detector | None = None  # loaded by _configure, released by _cleanup
+        self._settings: NodeSettings | None = None
         self.statistics = FrameStatistics()
-        self._frames = LatestFrame()
-        self._message_type = CompressedImage if self._settings.compressed else Image
-        self._topic = self._input_topic()
+        self._message_type: type = Image
+        self._topic = ""
+        self._outputs: list[Publisher] = []
         self._subscription = None
         self._reliability: ReliabilityPolicy | None = None
-        self._subscribe(self._wanted_reliability() or qos_profile_sensor_data.reliability)
+        self._qos_timer = None
+        self._frames: LatestFrame | None = None
+        self._worker: threading.Thread | None = None  # runs while active
 
-        self._junctions = self.create_publisher(PointCloud2, "junctions", OUTPUT_QOS)
-        self._parking_slots = self.create_publisher(PointCloud2, "parking_slots", OUTPUT_QOS)
-        self._slot_poses = self.create_publisher(PoseArray, "slot_poses", OUTPUT_QOS)
-        self._slots = self.create_publisher(MarkerArray, "slots", OUTPUT_QOS)
-        self._debug_image = self.create_publisher(Image, "debug_image", QoSProfile(depth=1))
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", QoSProfile(depth=10))
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
-        self.create_timer(QOS_CHECK_PERIOD_S, self._follow_publisher_reliability)
 
-        self._worker = threading.Thread(target=self._work, name="labcl_inference", daemon=True)
+    @property
+    def lifecycle_state(self) -> str:
+        return "active"
+
+    # Lifecycle steps ----------------------------------------------------------------------
+
+    def _configure(self) -> None:
+        """Check the parameters, load the model, create the outputs. Raises what stops it
+        (ConfigError, CheckpointError, DeviceError, ValueError, InvalidTopicNameException) with
+        nothing changed."""
+        settings = settings_from_values(self._parameter_values())
+        topic = self._input_topic(settings.compressed)
+        # CheckpointError / DeviceError: a node without its model must not run.
+        detector = Detector(settings.model_path or None, settings.detector, settings.device, settings.require_device,
+                            settings.backend)
+        self._settings, self.detector, self._topic = settings, detector, topic
+        self._message_type = CompressedImage if settings.compressed else Image
+        self.statistics = FrameStatistics()  # a new model, new figures
+        self._create_outputs()
+        self.get_logger().info(f"model {detector.model_path} on {detector.device} ({detector.backend.name})")
+
+    def _create_outputs(self) -> None:
+        """Every output publisher (the lifecycle node's are lifecycle publishers); `_cleanup`
+        destroys what `_output` made."""
+        self._junctions = self._output(PointCloud2, "junctions", OUTPUT_QOS)
+        self._parking_slots = self._output(PointCloud2, "parking_slots", OUTPUT_QOS)
+        self._slot_poses = self._output(PoseArray, "slot_poses", OUTPUT_QOS)
+        self._slots = self._output(MarkerArray, "slots", OUTPUT_QOS)
+        self._debug_image = self._output(Image, "debug_image", QoSProfile(depth=1))
+
+    def _output(self, message_type: type, topic: str, qos: QoSProfile) -> Publisher:
+        self._outputs.append(self._create_output_publisher(message_type, topic, qos))
+        return self._outputs[-1]
+
+    def _create_output_publisher(self, message_type: type, topic: str, qos: QoSProfile) -> Publisher:
+        return self.create_publisher(message_type, topic, qos)
+
+    def _destroy_output_publisher(self, publisher: Publisher) -> None:
+        self.destroy_publisher(publisher)
+
+    def _activate(self) -> None:
+        """Start the worker, then subscribe."""
+        self._frames = LatestFrame()
+        self._worker = threading.Thread(target=self._work, args=(self._frames,), name="labcl_inference",
+                                        daemon=True)
         self._worker.start()
-        self.get_logger().info(
-            f"model {self.detector.model_path} on {self.detector.device} ({self.detector.backend.name}); "
-            f"subscribed to {self._topic} "
-            f"({self._message_type.__name__}, {self._reliability.name.lower()})"
-        )
+        self._create_inputs()
+        self.get_logger().info(f"subscribed to {self._topic} "
+                               f"({self._message_type.__name__}, {self._reliability.name.lower()})")
+
+    def _create_inputs(self) -> None:
+        """Every subscription, and the timer that follows the image publishers' QoS; `_destroy_inputs`
+        undoes it."""
+        self._subscribe(self._wanted_reliability() or qos_profile_sensor_data.reliability)
+        self._qos_timer = self.create_timer(QOS_CHECK_PERIOD_S, self._follow_publisher_reliability)
+
+    def _destroy_inputs(self) -> None:
+        if self._qos_timer is not None:
+            self.destroy_timer(self._qos_timer)
+            self._qos_timer = None
+        if self._subscription is not None:
+            self.destroy_subscription(self._subscription)
+            self._subscription, self._reliability = None, None
+
+    def _deactivate(self) -> None:
+        """Unsubscribe (no image is received, decoded or run any more), then stop the worker."""
+        self._destroy_inputs()
+        self._stop_worker()
+
+    def _stop_worker(self) -> None:
+        """The worker finishes the frame in hand; one still waiting is dropped (and counted)."""
+        if self._worker is None:
+            return
+        if self._frames.close():
+            self.statistics.frame_dropped()
+        self._worker.join(timeout=5.0)
+        self._frames, self._worker = None, None
+
+    def _cleanup(self) -> None:
+        """Destroy the outputs and release the model and its memory."""
+        for publisher in self._outputs:
+            self._destroy_output_publisher(publisher)
+        self._outputs.clear()
+        on_cuda = self.detector is not None and self.detector.device.type == "cuda"
+        self.detector = None
+        gc.collect()  # the model's tensors and ONNX Runtime session go with the last reference
+        if on_cuda:
+            torch.cuda.empty_cache()  # hand torch's cached GPU memory back to the driver
+
+    def _release(self) -> None:
+        """Back to nothing loaded from any state (shutdown, an error in a transition)."""
+        self._deactivate()
+        self._cleanup()
 
     # Parameters ---------------------------------------------------------------------------
 
@@ -127,8 +228,13 @@ class LabclNode(Node):
 
     def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Refuse a change that makes the configuration invalid (ranges and types are already
-        checked by the descriptors; this adds what spans fields, such as min <= max)."""
+        checked by the descriptors; this adds what spans fields, such as min <= max), and one of a
+        read-only parameter while a model is loaded (the lifecycle node declares them settable)."""
         ours = {p.name: p.value for p in parameters if p.name in PARAMETERS_BY_NAME}  # not use_sim_time
+        fixed = [name for name in ours if PARAMETERS_BY_NAME[name].read_only]
+        if fixed and self.detector is not None:
+            return SetParametersResult(successful=False, reason=f"'{fixed[0]}' can only be changed while "
+                                       "unconfigured: clean the node up first")
         values = self._parameter_values() | ours
         try:
             settings_from_values(values)
@@ -138,28 +244,29 @@ class LabclNode(Node):
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
         settings = settings_from_values(self._parameter_values())
-        self.detector.config = settings.detector
+        if self.detector is not None:
+            self.detector.config = settings.detector
         self._settings = settings  # one reference swap: a frame in flight sees old or new settings
         changed = ", ".join(f"{p.name}={p.value}" for p in parameters)
         self.get_logger().info(f"parameters changed: {changed}")
 
     @property
-    def settings(self) -> NodeSettings:
+    def settings(self) -> NodeSettings | None:
+        """The checked parameter values; None before the first configure."""
         return self._settings
 
     # Subscription and QoS -----------------------------------------------------------------
 
-    def _input_topic(self) -> str:
+    def _input_topic(self, compressed: bool) -> str:
         """`image`, or with `compressed` the base topic's `/compressed` (image_transport's
         convention, so `-r image:=/camera/image_raw` also moves the compressed topic), unless
         `image/compressed` is remapped itself."""
-        if not self._settings.compressed:
+        if not compressed:
             return self.resolve_topic_name("image")
         remapped = self.resolve_topic_name("image/compressed")
         if remapped != self.resolve_topic_name("image/compressed", only_expand=True):
             return remapped
         return self.resolve_topic_name("image") + "/compressed"
-
     def _wanted_reliability(self) -> ReliabilityPolicy | None:
         """The parameter's choice, else what the publishers need (reliable only when they all
         are, as image_proc does); None while there is no publisher to follow."""
@@ -191,7 +298,8 @@ class LabclNode(Node):
         return self._topic
 
     @property
-    def reliability(self) -> ReliabilityPolicy:
+    def reliability(self) -> ReliabilityPolicy | None:
+        """The image subscription's reliability; None while not subscribed."""
         return self._reliability
 
     # Frames -------------------------------------------------------------------------------
@@ -201,8 +309,8 @@ class LabclNode(Node):
         if self._frames.put(PendingFrame(message, time.perf_counter())):
             self.statistics.frame_dropped()
 
-    def _work(self) -> None:
-        while (frame := self._frames.take()) is not None:
+    def _work(self, frames: LatestFrame) -> None:
+        while (frame := frames.take()) is not None:
             try:
                 self._process(frame)
             except Exception as exc:  # noqa: BLE001 - one bad frame must never stop the node
@@ -241,20 +349,36 @@ class LabclNode(Node):
 
     def _publish_diagnostics(self) -> None:
         header = Header(stamp=self.get_clock().now().to_msg())
-        info = {"model": str(self.detector.model_path), "device": str(self.detector.device),
-                "backend": self.detector.backend.name, "topic": self._topic,
-                "reliability": self._reliability.name.lower()}
+        info = {}
+        if self.detector is not None:
+            info |= {"model": str(self.detector.model_path), "device": str(self.detector.device),
+                     "backend": self.detector.backend.name}
+        if self._subscription is not None:
+            info |= {"topic": self._topic, "reliability": self._reliability.name.lower()}
         name = f"{self.get_fully_qualified_name()}: parking slot detection"
-        self._diagnostics.publish(diagnostic_array(self.statistics.snapshot(), header, name, info))
+        self._diagnostics.publish(diagnostic_array(self.statistics.snapshot(), header, name, info,
+                                                   self.lifecycle_state))
 
     def destroy_node(self) -> None:
         """Stop the worker (it finishes the frame in hand) before the publishers go away."""
-        self._frames.close()
-        self._worker.join(timeout=5.0)
+        self._stop_worker()
         super().destroy_node()
 
 
-def spin(node: LabclNode) -> None:
+class LabclNode(SlotDetectionMixin, Node):
+    """`labcl_node`: configured and active from its constructor until it is destroyed."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        try:
+            self._configure()
+        except Exception:
+            Node.destroy_node(self)  # no half-made node left in the graph (its parameter services)
+            raise
+        self._activate()
+
+
+def spin(node: Node) -> None:
     """Spin until Ctrl-C, SIGTERM or rclpy shutdown."""
     try:
         rclpy.spin(node)

@@ -29,12 +29,20 @@ class ParameterSpec:
     default: bool | int | float | str
     description: str
     range: tuple[float, float] | None = None
+    # Fixed while a model is loaded: read only in labcl_node, set while unconfigured in the lifecycle node.
     read_only: bool = False
     choices: tuple[str, ...] = ()
 
-    def descriptor(self) -> ParameterDescriptor:
+    def descriptor(self, settable_while_unconfigured: bool = False) -> ParameterDescriptor:
+        """The ROS descriptor; `settable_while_unconfigured` for the lifecycle node, whose own check
+        refuses a change of a read-only parameter while a model is loaded."""
+        description, read_only = self.description, self.read_only
+        if read_only:
+            description += (" Set only while unconfigured (cleanup first)" if settable_while_unconfigured
+                            else " Read only: restart the node to change it")
+            read_only = not settable_while_unconfigured
         descriptor = ParameterDescriptor(name=self.name, type=_parameter_type(self.default),
-                                         description=self.description, read_only=self.read_only)
+                                         description=description, read_only=read_only)
         if self.choices:
             descriptor.additional_constraints = "one of: " + ", ".join(self.choices)
         if self.range is not None:
@@ -102,18 +110,18 @@ def _detector_specs() -> list[ParameterSpec]:
 
 PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("model_path", "", "Checkpoint file; empty: the shipped model (labcl_ros/models/"
-                  "labcl_light_mixed.pt). Read only: restart the node to change it", read_only=True),
+                  "labcl_light_mixed.pt).", read_only=True),
     ParameterSpec("device", "auto", "Inference device (cuda[:N] falls back to the CPU with a warning when "
-                  "CUDA is missing). Read only", read_only=True, choices=(*DEVICE_CHOICES, "cuda:N")),
+                  "CUDA is missing).", read_only=True, choices=(*DEVICE_CHOICES, "cuda:N")),
     ParameterSpec("require_device", False, "Refuse to start when the device asked for is not available, instead "
-                  "of falling back to the CPU. Read only", read_only=True),
+                  "of falling back to the CPU.", read_only=True),
     ParameterSpec("backend", "auto", "Inference backend: auto (ONNX Runtime on the CPU when installed, else "
                   "torch), torch, or onnx (ONNX Runtime, exported from the checkpoint at the first start and "
-                  "cached). Read only", read_only=True, choices=BACKENDS),
+                  "cached).", read_only=True, choices=BACKENDS),
     ParameterSpec("compressed", False, "Subscribe to image/compressed (sensor_msgs/CompressedImage, JPEG or "
-                  "PNG) instead of image (sensor_msgs/Image). Read only", read_only=True),
+                  "PNG) instead of image (sensor_msgs/Image).", read_only=True),
     ParameterSpec("qos_reliability", "auto", "Reliability of the image subscription; auto follows the image "
-                  "publisher (sensor-data QoS until one appears). Read only", read_only=True,
+                  "publisher (sensor-data QoS until one appears).", read_only=True,
                   choices=QOS_RELIABILITY_CHOICES),
     ParameterSpec("frame_id", "base_link", "frame_id of the published junctions, slots and debug image"),
     ParameterSpec("publish_debug_image", False, "Publish debug_image: the input with junctions and slots drawn"),

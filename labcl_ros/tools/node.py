@@ -7,9 +7,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 
 import rclpy
 from rclpy.exceptions import InvalidTopicNameException, ParameterException
+from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
 from labcl_ros.config import ConfigError
@@ -21,8 +23,9 @@ PROG = "labcl_node"
 EPILOG = """\
 topics:
   subscribes  image (sensor_msgs/Image) or, with compressed:=true, image/compressed (CompressedImage)
-  publishes   junctions (sensor_msgs/PointCloud2), slots (visualization_msgs/MarkerArray),
-              debug_image (sensor_msgs/Image, with publish_debug_image:=true), /diagnostics
+  publishes   junctions and parking_slots (sensor_msgs/PointCloud2), slot_poses (geometry_msgs/PoseArray),
+              slots (visualization_msgs/MarkerArray), debug_image (sensor_msgs/Image, with
+              publish_debug_image:=true), /diagnostics
 
 examples:
   labcl_node --ros-args --params-file config/labcl.yaml -r image:=/camera/avm/image_raw
@@ -41,20 +44,22 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG)
 
 
-def main(argv: list[str] | None = None) -> int:
+def run(prog: str, parser: argparse.ArgumentParser, make_node: Callable[[], Node], argv: list[str] | None) -> int:
+    """Check the arguments, start ROS and the node, spin until Ctrl-C or SIGTERM: 0, or 1 with one
+    line on stderr when the node cannot start, 2 for bad arguments."""
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        other_args = remove_ros_args([PROG, *argv])[1:]
+        other_args = remove_ros_args([prog, *argv])[1:]
     except Exception as exc:  # noqa: BLE001 - rcl reports bad --ros-args (e.g. a missing params file) as RCLError
-        print(f"{PROG}: error: invalid ROS arguments: {str(exc).splitlines()[0]}", file=sys.stderr)
+        print(f"{prog}: error: invalid ROS arguments: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
-    build_parser().parse_args(other_args)
-    rclpy.init(args=[PROG, *argv])
+    parser.parse_args(other_args)
+    rclpy.init(args=[prog, *argv])
     try:
-        node = LabclNode()
+        node = make_node()
     except (CheckpointError, DeviceError, ConfigError, ParameterException, InvalidTopicNameException,
             ValueError) as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 1
     try:
@@ -63,6 +68,10 @@ def main(argv: list[str] | None = None) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(PROG, build_parser(), LabclNode, argv)
 
 
 if __name__ == "__main__":
