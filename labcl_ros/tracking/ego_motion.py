@@ -20,8 +20,10 @@ from labcl_ros.tracking.image_motion import ImageMotion, ImageMotionConfig, Imag
 from labcl_ros.tracking.odometry import OdometryBuffer, OdometryPose
 from labcl_ros.tracking.se2 import IDENTITY, between, from_affine
 
-# Image-motion refusals that mean the views do not show the same ground: a cut.
-CUT_REASONS = ("jump", "low confidence")
+# Image-motion refusals that blame one frame (black, uniform, too small): the motion is unknown
+# for a moment. Every other refusal (no estimate, a jump, low confidence, a new image size) means
+# the two views do not show the same ground: a cut.
+BAD_FRAME_REASONS = ("too little ground", "uniform frame", "image too small")
 
 
 @dataclass(frozen=True)
@@ -104,7 +106,8 @@ class EgoMotion:
             return Motion(None, "", reason="first_frame", odometry_pose=odometry_pose)
         if not estimate.ok or estimate.confidence < self.config.image_min_confidence:
             reason = estimate.reason or "low confidence"
-            return Motion(None, "", cut=reason in CUT_REASONS, reason=f"image: {reason}", odometry_pose=odometry_pose)
+            bad_frame = reason.removeprefix("previous frame: ") in BAD_FRAME_REASONS
+            return Motion(None, "", cut=not bad_frame, reason=f"image: {reason}", odometry_pose=odometry_pose)
         height, width = image.shape[:2]
         return Motion(image_to_vehicle_motion(estimate.matrix, self.geometry, (width, height)), "image",
                       odometry_pose=odometry_pose)
