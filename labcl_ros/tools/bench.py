@@ -4,12 +4,15 @@
   labcl_bench --model PATH                     any checkpoint
   labcl_bench --config config/train_ps2.yaml   the architecture of a training config
   labcl_bench --backbone resnet50 --input-size 512
+  labcl_bench --image-motion --psdet ../shared/psdet   image ego-motion methods on real drives
 
 Prints per-stage latency (median and 95th percentile after a warm-up), frames per second at
 batch 1 and the best replay batch, peak resident memory, parameters and FLOPs of the inference
 network, the measured matrix-multiply rate and the forward pass as a multiple of the time its
 FLOPs take at that rate, and decoding and the slot rules against the per-pair Python reference.
 `--json FILE` writes the same figures; `--ablation` times each CPU option of the torch backend.
+`--image-motion` instead compares the image ego-motion methods of `labcl_ros.tracking` against
+the label-aligned motion of consecutive PSDet strips, with their time per frame on one core.
 Speed does not depend on the weights, so random weights time the same as trained ones.
 """
 
@@ -27,6 +30,7 @@ import numpy as np
 from labcl_ros.backends import BACKENDS, PRECISIONS, BackendUnavailableError, TorchOptions
 from labcl_ros.config import ConfigError
 from labcl_ros.detector import DeviceError
+from labcl_ros.harness.image_motion import ImageMotionBenchError, run_image_motion_bench
 from labcl_ros.harness.inference import (
     BenchError,
     InferenceBenchOptions,
@@ -151,6 +155,38 @@ def format_report(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def format_image_motion(report: dict[str, Any]) -> str:
+    machine, scatter = report["machine"], report["label_scatter"]
+    drives = ", ".join(f"{d['name']} ({d['strips']})" for d in report["drives"])
+    lines = [
+        f"{PROG} --image-motion (default method: {report['default_method']})",
+        f"machine   {machine['cpu']}, OpenCV {machine['opencv']} on {machine['opencv_threads']} thread",
+        f"drives    {drives} strips" + (f"; {len(report['skipped'])} files skipped" if report["skipped"] else ""),
+        f"labels    {scatter['pairs']} continuous pairs; matched labels lie {scatter['median_residual_px']:.2f} px "
+        "(median) from the labels' own fit, the floor of the errors",
+        "",
+        f"{'method':7s} {'drive':40s} {'cont.':>5s} {'cuts':>4s} {'amb.':>4s} {'<=3px':>6s} {'<=5px':>6s} "
+        f"{'median':>7s} {'cuts':>5s} {'cont.':>6s} {'ms':>5s} {'ms':>6s}",
+        f"{'':7s} {'':40s} {'':5s} {'':4s} {'':4s} {'':6s} {'':6s} {'px':>7s} {'flag':>5s} {'flag':>6s} "
+        f"{'strip':>5s} {'600px':>6s}",
+    ]
+
+    def cell(value: float | None, spec: str, width: int) -> str:
+        return f"{'-':>{width}s}" if value is None else f"{value:{width}{spec}}"
+
+    for method, row in report["methods"].items():
+        for name, figures in [("all", row), *row["drives"].items()]:
+            lines.append(
+                f"{method:7s} {name:40s} {figures['continuous']:5d} {figures['cuts']:4d} {figures['ambiguous']:4d} "
+                f"{cell(figures['within_3px'], '.3f', 6)} {cell(figures['within_5px'], '.3f', 6)} "
+                f"{cell(figures['median_error_px'], '.2f', 7)} {cell(figures['cuts_refused'], '.2f', 5)} "
+                f"{cell(figures['continuous_refused'], '.3f', 6)} {cell(figures['ms_per_frame'], '.2f', 5)} "
+                + (f"{row['ms_per_600px_frame']:6.2f}" if name == "all" else ""))
+    lines += ["", "<=3px, <=5px and median: continuous pairs (a refused pair counts as beyond any bound); cuts flag: "
+                  "share of cuts refused; cont. flag: share of continuous pairs refused; ms: median update() time"]
+    return "\n".join(lines)
+
+
 def _positive(text: str) -> int:
     value = int(text)
     if value < 1:
@@ -205,6 +241,15 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"training config for --train (default {DEFAULT_TRAIN_CONFIG}; its batch and views)")
     parser.add_argument("--train-steps", type=_positive, default=20,
                         help="timed steps per path for --train (default 20, after --warmup of at most 3)")
+    motion = parser.add_argument_group("image ego-motion (--image-motion)")
+    motion.add_argument("--image-motion", action="store_true",
+                        help="instead: compare the image ego-motion methods on consecutive PSDet strips")
+    motion.add_argument("--psdet", type=Path, help="the PSDet folder (e.g. ../shared/psdet), for --image-motion")
+    motion.add_argument("--drives", nargs="+",
+                        help="drives to measure, as category/drive (default: the validation drives of the "
+                             "training split)")
+    motion.add_argument("--max-pairs", type=_positive,
+                        help="at most this many consecutive pairs from each drive's start")
     parser.add_argument("--json", help="write the figures to this JSON file")
     return parser
 
@@ -219,17 +264,24 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--config excludes --backbone and --input-size")
     if args.warmup < 0:
         parser.error("--warmup must be 0 or more")
+    if args.image_motion != (args.psdet is not None):
+        parser.error("--image-motion and --psdet go together")
     if args.backend == "onnx" and (args.precision != "fp32" or args.no_fuse_bn or args.no_channels_last):
         parser.error("--precision, --no-fuse-bn and --no-channels-last apply to the torch backend only")
     try:
-        report = (run_training_bench(Path(args.train_config), args.train_steps, min(args.warmup, 3), args.threads)
-                  if args.train else run_inference_bench(inference_options(args)))
-    except (BenchError, NodeLatencyError, ConfigError, CheckpointError, DeviceError, BackendUnavailableError,
-            ValueError, FileNotFoundError) as exc:
+        if args.image_motion:
+            report = run_image_motion_bench(args.psdet, args.drives, args.max_pairs, image=args.image)
+        elif args.train:
+            report = run_training_bench(Path(args.train_config), args.train_steps, min(args.warmup, 3), args.threads)
+        else:
+            report = run_inference_bench(inference_options(args))
+    except (BenchError, NodeLatencyError, ImageMotionBenchError, ConfigError, CheckpointError, DeviceError,
+            BackendUnavailableError, ValueError, FileNotFoundError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     report["command"] = " ".join([PROG, *(sys.argv[1:] if argv is None else argv)])
-    print(format_train(report) if args.train else format_report(report))
+    print(format_image_motion(report) if args.image_motion else format_train(report) if args.train
+          else format_report(report))
     if args.json:
         try:
             Path(args.json).write_text(json.dumps(report, indent=2, default=_json_default) + "\n")

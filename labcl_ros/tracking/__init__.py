@@ -1,0 +1,1 @@
+"""Tracking of junctions and slots across frames: ego-motion and tracks (no ROS imports)."""
