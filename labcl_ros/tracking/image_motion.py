@@ -117,7 +117,7 @@ class ImageMotion:
 
     @property
     def rotation(self) -> float:
-        """Rotation angle in rad (counter-clockwise in image coordinates, v down)."""
+        """Rotation angle in rad, turning u towards v (clockwise on screen, where v points down)."""
         return math.atan2(self.matrix[1, 0], self.matrix[0, 0])
 
 
@@ -166,7 +166,7 @@ class ImageMotionEstimator:
         return motion
 
     def _pair(self, previous: _Frame, current: _Frame) -> ImageMotion:
-        if current.shape != previous.shape:
+        if current.shape[:2] != previous.shape[:2]:
             return _refused("size changed")
         if current.problem:
             return _refused(current.problem)

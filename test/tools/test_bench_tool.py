@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import cv2
+import numpy as np
 import pytest
 
 from labcl_ros.backends import CACHE_DIR_ENV
@@ -110,3 +112,51 @@ def test_bench_train_times_both_paths_and_records_their_loss_curves(tmp_path, ca
 def test_bench_train_names_a_missing_config(tmp_path, capsys):
     assert bench.main(["--train", "--train-config", str(tmp_path / "none.yaml")]) == 2
     assert "training config not found" in capsys.readouterr().err
+
+
+def _write_strip_drive(root, shifts):
+    """A PSDet drive of 192 x 600 strips of one textured ground moving down the strip by `shifts`
+    (px per frame), with the junctions in view labelled as LabelMe XML in `<drive>_xml`."""
+    rng = np.random.default_rng(0)
+    ground = cv2.GaussianBlur(rng.uniform(0, 255, (1000, 192)).astype(np.float32), (0, 0), 2.5)
+    ground = cv2.normalize(ground, None, 50, 200, cv2.NORM_MINMAX).astype(np.uint8)
+    images, labels = root / "Open" / "synthetic_L", root / "Open" / "synthetic_L_xml"
+    images.mkdir(parents=True)
+    labels.mkdir()
+    top = 300
+    for k, shift in enumerate([0, *shifts]):
+        top -= shift  # the ground moves down: the strip looks at a row further up
+        strip = cv2.cvtColor(ground[top:top + 600], cv2.COLOR_GRAY2BGR)
+        strip[200:400, 170:] = 0  # the ego car's black area at the right edge
+        cv2.imwrite(str(images / f"{k:06d}.jpg"), strip)
+        points = "".join(f"<object><name>01 key_point</name><polygon><pt><x>100</x><y>{v - top}</y></pt></polygon>"
+                         "</object>" for v in (420, 540, 660) if 0 <= v - top <= 600)
+        (labels / f"{k:06d}.xml").write_text(f"<annotation><imagesize><nrows>600</nrows><ncols>192</ncols>"
+                                             f"</imagesize>{points}</annotation>")
+
+
+def test_bench_image_motion_compares_every_method_on_a_drive(tmp_path, capsys):
+    _write_strip_drive(tmp_path / "psdet", [12, 15, 18, 20, 22])
+    out = tmp_path / "motion.json"
+    assert bench.main(["--image-motion", "--psdet", str(tmp_path / "psdet"), "--drives", "Open/synthetic_L",
+                       "--max-pairs", "4", "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["drives"] == [{"name": "Open/synthetic_L", "strips": 5}]
+    assert set(report["methods"]) == {"klt", "ecc", "orb", "phase"} and report["default_method"] == "klt"
+    assert report["machine"]["opencv_threads"] == 1 and report["command"].startswith("labcl_bench --image-motion")
+    for row in report["methods"].values():
+        assert row["pairs"] == 4 and row["continuous"] == 4 and row["cuts"] == 0
+        assert row["ms_per_frame"] > 0 and row["ms_per_600px_frame"] > 0
+    # Pure translation of one ground: the default method finds it to the label's pixel.
+    klt = report["methods"]["klt"]
+    assert klt["within_3px"] == 1.0 and klt["continuous_refused"] == 0.0 and klt["median_error_px"] < 1.0
+    printed = capsys.readouterr().out
+    assert "--image-motion" in printed and "Open/synthetic_L" in printed
+
+
+def test_bench_image_motion_needs_psdet_and_names_unknown_drives(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        bench.main(["--image-motion"])
+    _write_strip_drive(tmp_path / "psdet", [10])
+    assert bench.main(["--image-motion", "--psdet", str(tmp_path / "psdet"), "--drives", "Open/none_L"]) == 2
+    assert "unknown drive(s) Open/none_L" in capsys.readouterr().err
