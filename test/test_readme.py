@@ -1,13 +1,16 @@
-"""The README's commands, as a newcomer types them after `make test` or `make demo` in a fresh clone.
+"""The documentation's commands, as a newcomer types them after `make test` or `make demo` in a fresh clone.
 
-Every line of every ```bash block of README.md is either run here or listed in NOT_RUN with the
-reason; a line that is neither fails the test by name, so a README line can never drift from the
-code unnoticed. The labcl_* lines run as typed, through `.venv/bin` on PATH (where the set-up
-installs the package's commands), in a temporary folder that holds what the README's paths expect
-of a clone (`config/`, the shipped model) and the inputs a reader brings (a folder of images and
-two bags), one after the other in the README's order, at small sizes (SIZES, PLACEHOLDERS, PATHS,
-CONFIG_SIZES below). Every labcl_* command of the README, in the bash blocks and in inline code,
-is also checked against its command's own argparse parser, flag by flag.
+The documents are README.md, every page of docs/ and the shipped model's STATUS.md (documents()).
+Every line of every ```bash block in them is either run here or listed in NOT_RUN with the reason;
+a line that is neither fails the test by name, so a documented line can never drift from the code
+unnoticed. The labcl_* lines run as typed, through `.venv/bin` on PATH (where the set-up installs
+the package's commands), in a temporary folder that holds what the documents' paths expect of a
+clone (`config/`, the shipped model, the shipped model's training checkpoint) and the inputs a
+reader brings (a folder of images and two bags), one after the other in the documents' order
+(a line that appears again later runs once), at small sizes (SIZES, PLACEHOLDERS, PATHS,
+CONFIG_SIZES below). Every labcl_* command (and `python -m labcl_ros...` command) of the documents,
+in the bash blocks and in inline code, is also checked against its command's own argparse parser,
+flag by flag.
 """
 
 from __future__ import annotations
@@ -31,6 +34,12 @@ import yaml
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 README = REPO_ROOT / "README.md"
+DOCS = REPO_ROOT / "docs"
+# The docs/ pages whose lines use what an earlier page made (runs/cpu of the training page, for
+# one), in the order they run after README.md; any other page of docs/ runs after them, by name.
+DOCS_ORDER = ("training.md", "evaluation.md", "synthetic.md", "model.md", "figures.md", "speed.md", "node.md")
+# The shipped model's training run: its "how to continue" lines start from its checkpoint.
+SHIPPED_RUN = Path("checkpoints") / "labcl_light_mixed"
 VENV_BIN = REPO_ROOT / ".venv" / "bin"
 RUN_TIMEOUT_S = 300
 
@@ -43,10 +52,17 @@ NOT_RUN: list[tuple[str, str]] = [
      "a colcon workspace in the home folder; test/test_package_build.py builds the package with colcon in a "
      "temporary workspace"),
     (r"^python3 -m pip install -r ", "installs into the Python that ROS uses, from the network"),
-    (r"^ros2 (run|launch|param) ", "needs the ros2 command line, which is not on PyPI; test/test_package_build.py "
-                                   "starts the installed executables the way `ros2 run` resolves them"),
+    (r"^ros2 ", "needs the ros2 command line, which is not on PyPI; test/test_package_build.py starts the "
+                "installed executables the way `ros2 run` resolves them"),
     (r"^export FAST(RTPS|DDS)_DEFAULT_PROFILES_FILE=", "needs `ros2 pkg prefix`; the profile itself is used by "
                                                        "the demo and the node tests"),
+    (r"^export ROS_DOMAIN_ID=", "the environment of the stress runs that follow it, which are not run here"),
+    (r"^labcl_node( |$)", "a node runs until it is stopped; test/tools/test_node_executable.py starts it"),
+    (r"^\.venv/bin/pytest ", "the tests themselves, which `make test` runs"),
+    (r"^python -m labcl_ros\.tools\.(stress|latency)( |$)", "the long forms of the stress and latency runs (a "
+                                                            "minute and more each); test/hardening and "
+                                                            "test/tools/test_latency_tool.py run them shortened "
+                                                            "(their arguments are parsed here)"),
     (r"^torchrun ", "four DDP processes; test/training/test_distributed.py runs the DDP path (its labcl_train "
                     "arguments are parsed here)"),
     (r"^labcl_train .*--config config/train_ps2\.yaml", "the paper's recipe: ResNet-50 at 512 px with 2048-wide "
@@ -77,8 +93,7 @@ PATHS = {
     "../shared/psdet": "psdet",  # the PSDet copy beside a clone: a few written strips in its layout
     "my_car_data": "data/synth",  # a user's own labelled images, for fine-tuning
 }
-# Training configs are copied into the folder with these values. The README's two ablation lines
-# share runs/ablation; at these sizes they are the same run, so the second reuses the first's rows.
+# Training configs are copied into the folder with these values.
 CONFIG_SIZES = {"epochs": 1, "batch_size": 2, "steps_per_epoch": 2, "max_images": 4, "max_val_images": 2,
                 "workers": 0}
 # Flags added to commands whose defaults take long.
@@ -86,10 +101,30 @@ EXTRA_FLAGS = {"labcl_bench": ["--runs", "2", "--warmup", "0", "--batch-sizes", 
 
 
 @dataclass
-class ReadmeLine:
-    number: int  # 1-based line in README.md where the command starts
+class DocLine:
+    where: str  # the document and the 1-based line where the command starts: "docs/training.md:12"
     text: str  # the command as written, continuation lines joined, without its comment
     argv: list[str]
+
+
+def documents() -> list[Path]:
+    """README.md, the pages of docs/ (DOCS_ORDER first, then the others by name) and the shipped
+    model's STATUS.md: every document whose command lines this test checks, in their run order."""
+    pages = sorted(DOCS.glob("*.md"), key=lambda page: (DOCS_ORDER.index(page.name) if page.name in DOCS_ORDER
+                                                        else len(DOCS_ORDER), page.name))
+    return [README, *pages, REPO_ROOT / SHIPPED_RUN / "STATUS.md"]
+
+
+def _name(path: Path) -> str:
+    return str(path.relative_to(REPO_ROOT))
+
+
+def all_bash_lines() -> list[DocLine]:
+    return [line for path in documents() for line in bash_lines(path.read_text(), _name(path))]
+
+
+def all_inline_commands() -> list[DocLine]:
+    return [line for path in documents() for line in inline_commands(path.read_text(), _name(path))]
 
 
 def console_scripts() -> dict[str, str]:
@@ -98,11 +133,11 @@ def console_scripts() -> dict[str, str]:
     return dict(re.findall(r'"(labcl_\w+) = ([\w.]+):main"', text))
 
 
-def bash_lines(readme: str | None = None) -> list[ReadmeLine]:
-    """The commands of the ```bash blocks: continuation lines joined, comments dropped, one entry
-    per command of `a && b`."""
-    lines = (README.read_text() if readme is None else readme).splitlines()
-    found: list[ReadmeLine] = []
+def bash_lines(text: str, name: str) -> list[DocLine]:
+    """The commands of the ```bash blocks of one document: continuation lines joined, comments
+    dropped, one entry per command of `a && b`."""
+    lines = text.splitlines()
+    found: list[DocLine] = []
     in_block, pending, start = False, "", 0
     for number, line in enumerate(lines, 1):
         if line.startswith("```"):
@@ -119,13 +154,12 @@ def bash_lines(readme: str | None = None) -> list[ReadmeLine]:
         argv = shlex.split(pending, comments=True)
         pending = ""
         for command in _split_and(argv):
-            found.append(ReadmeLine(start, " ".join(command), command))
+            found.append(DocLine(f"{name}:{start}", " ".join(command), command))
     return found
 
 
-def inline_commands(readme: str | None = None) -> list[ReadmeLine]:
+def inline_commands(text: str, name: str) -> list[DocLine]:
     """labcl_* and `python -m labcl_ros...` commands in inline code outside the code blocks."""
-    text = README.read_text() if readme is None else readme
     scripts = console_scripts()
     found = []
     in_block = False
@@ -143,7 +177,7 @@ def inline_commands(readme: str | None = None) -> list[ReadmeLine]:
             for command in _split_and(argv):
                 module = len(command) > 2 and command[:2] == ["python", "-m"] and command[2].startswith("labcl_ros")
                 if command[0] in scripts or module:
-                    found.append(ReadmeLine(number, " ".join(command), command))
+                    found.append(DocLine(f"{name}:{number}", " ".join(command), command))
     return found
 
 
@@ -158,7 +192,7 @@ def _split_and(argv: list[str]) -> list[list[str]]:
     return [c for c in commands + [current] if c]
 
 
-def not_run_reason(line: ReadmeLine) -> str | None:
+def not_run_reason(line: DocLine) -> str | None:
     for pattern, reason in NOT_RUN:
         if re.search(pattern, line.text):
             return reason
@@ -179,7 +213,7 @@ def without_brackets(argv: list[str], keep: bool) -> list[str]:
 
 
 def substitute(argv: list[str]) -> list[str]:
-    """The README's argv with SIZES, PLACEHOLDERS and PATHS applied."""
+    """A documented argv with SIZES, PLACEHOLDERS and PATHS applied."""
     out = []
     for index, token in enumerate(argv):
         if index > 0 and argv[index - 1] in SIZES:
@@ -228,16 +262,17 @@ def parse_error(parser, argv: list[str]) -> str | None:
     return None
 
 
-def labcl_argv(line: ReadmeLine) -> tuple[str, list[str]] | None:
-    """(command, arguments) of a labcl_* command inside the line, also behind torchrun -m."""
+def command_argv(line: DocLine) -> tuple[str, list[str]] | None:
+    """(module, arguments) of a labcl_* command inside the line, also behind torchrun -m, or of a
+    `python -m labcl_ros...` line."""
     argv = line.argv
     if argv[0] in console_scripts():
-        return argv[0], argv[1:]
-    if argv[0] == "torchrun" and "-m" in argv:
-        module = argv[argv.index("-m") + 1]
-        names = {m: c for c, m in console_scripts().items()}
-        if module in names:
-            return names[module], argv[argv.index("-m") + 2:]
+        return console_scripts()[argv[0]], argv[1:]
+    for launcher in ("torchrun", "python"):
+        if argv[0] == launcher and "-m" in argv:
+            module = argv[argv.index("-m") + 1]
+            if module.startswith("labcl_ros."):
+                return module, argv[argv.index("-m") + 2:]
     return None
 
 
@@ -245,10 +280,16 @@ def labcl_argv(line: ReadmeLine) -> tuple[str, list[str]] | None:
 # Fast checks: every line is known, every command and flag is accepted.
 
 
+def test_the_documents_are_read():
+    names = [_name(path) for path in documents()]
+    assert names[0] == "README.md" and all((REPO_ROOT / name).is_file() for name in names), names
+    assert {f"docs/{page}" for page in DOCS_ORDER} <= set(names), "a page of DOCS_ORDER is missing from docs/"
+
+
 def test_every_bash_line_is_run_or_listed_with_a_reason():
-    unknown = [f"README.md:{line.number}: {line.text}" for line in bash_lines()
+    unknown = [f"{line.where}: {line.text}" for line in all_bash_lines()
                if not_run_reason(line) is None and line.argv[0] not in console_scripts()]
-    assert not unknown, ("README lines that test/test_readme.py neither runs nor lists in NOT_RUN (add a "
+    assert not unknown, ("documented lines that test/test_readme.py neither runs nor lists in NOT_RUN (add a "
                          "pattern with the reason, or make it a labcl_* command):\n" + "\n".join(unknown))
 
 
@@ -261,31 +302,34 @@ def test_quick_start_has_exactly_the_two_set_up_commands():
     assert ".venv/bin" in section, "the Quick start says how to reach the commands (.venv/bin)"
 
 
-def test_every_labcl_command_line_of_the_bash_blocks_parses():
+def test_every_command_line_of_the_bash_blocks_parses():
     problems = []
-    for line in bash_lines():
-        found = labcl_argv(line)
+    for line in all_bash_lines():
+        found = command_argv(line)
         if found is None:
             continue
-        command, args = found
-        parser = parser_of(command)
+        module, args = found
+        if importlib.util.find_spec(module) is None:
+            problems.append(f"{line.where}: {line.text}\n    no module {module}")
+            continue
+        parser = parser_of("", module)
         for keep in (False, True):  # without and with a synopsis line's optional parts
             error = parse_error(parser, substitute(without_brackets(args, keep)))
             if error:
-                problems.append(f"README.md:{line.number}: {line.text}\n    {command}: {error}")
+                problems.append(f"{line.where}: {line.text}\n    {module}: {error}")
     assert not problems, "\n".join(problems)
 
 
 def test_every_flag_of_inline_commands_is_an_option_of_its_command():
     problems = []
-    lines = inline_commands()
+    lines = all_inline_commands()
     assert any(line.argv[0] == "labcl_eval" for line in lines), "inline commands not found: the parser broke"
     for line in lines:
         argv = line.argv
         if argv[0] == "python":
             module = argv[2]
             if importlib.util.find_spec(module) is None:
-                problems.append(f"README.md:{line.number}: {line.text}\n    no module {module}")
+                problems.append(f"{line.where}: {line.text}\n    no module {module}")
                 continue
             parser, flags = parser_of("", module), argv[3:]
         else:
@@ -294,12 +338,12 @@ def test_every_flag_of_inline_commands_is_an_option_of_its_command():
         flags = [f for f in flags if f.startswith("--")]
         if parser is None:
             if flags:
-                problems.append(f"README.md:{line.number}: {line.text}\n    its module has no build_parser() or "
+                problems.append(f"{line.where}: {line.text}\n    its module has no build_parser() or "
                                 f"_parser() to check {flags} against")
             continue
         unknown = sorted(set(flags) - option_strings(parser))
         if unknown:
-            problems.append(f"README.md:{line.number}: {line.text}\n    {argv[0]} has no {', '.join(unknown)}")
+            problems.append(f"{line.where}: {line.text}\n    {argv[0]} has no {', '.join(unknown)}")
     assert not problems, "\n".join(problems)
 
 
@@ -324,9 +368,10 @@ def test_the_readme_line_parser():
         "```bash", "labcl_eval --data d \\", "    --out e   # a comment", "make demo && make test", "```",
         "```python", "labcl_eval --nope", "```", "Text `labcl_synth --stats DIR` and `labcl_ros/models/x.pt`.",
     ])
-    assert [(line.number, line.argv) for line in bash_lines(readme)] == [
-        (2, ["labcl_eval", "--data", "d", "--out", "e"]), (4, ["make", "demo"]), (4, ["make", "test"])]
-    assert [line.argv for line in inline_commands(readme)] == [["labcl_synth", "--stats", "DIR"]]
+    assert [(line.where, line.argv) for line in bash_lines(readme, "R.md")] == [
+        ("R.md:2", ["labcl_eval", "--data", "d", "--out", "e"]), ("R.md:4", ["make", "demo"]),
+        ("R.md:4", ["make", "test"])]
+    assert [line.argv for line in inline_commands(readme, "R.md")] == [["labcl_synth", "--stats", "DIR"]]
     assert without_brackets(["a", "[--b]", "[--c", "1]", "d"], keep=False) == ["a", "d"]
     assert without_brackets(["a", "[--b]", "[--c", "1]", "d"], keep=True) == ["a", "--b", "--c", "1", "d"]
     assert substitute(["labcl_synth", "--out", "DIR", "--count", "2200", "--gt", "/data/ps2.0/testing/all",
@@ -340,7 +385,7 @@ def test_the_readme_line_parser():
 
 
 def _workspace(root: Path) -> None:
-    """What the README's paths expect of a clone, and the inputs a reader brings."""
+    """What the documents' paths expect of a clone, and the inputs a reader brings."""
     from labcl_ros.bag.make_bag import make_bag
     from labcl_ros.data.synth import generate_dataset
 
@@ -359,6 +404,8 @@ def _workspace(root: Path) -> None:
     models.mkdir(parents=True)
     for model in (REPO_ROOT / "labcl_ros" / "models").glob("*.pt"):
         (models / model.name).symlink_to(model)
+    (root / SHIPPED_RUN).mkdir(parents=True)  # the file only: a run's output never lands in the repository
+    (root / SHIPPED_RUN / "last.pt").symlink_to(REPO_ROOT / SHIPPED_RUN / "last.pt")
     (root / "docs").mkdir()  # written by `labcl_synth --sheet docs/...`, never the repository's own
     _psdet_strips(root / "psdet")
     generate_dataset(root / ".images", 3, seed=0, progress=False)
@@ -386,8 +433,9 @@ def _psdet_strips(root: Path) -> None:
 
 
 @pytest.mark.slow
-def test_readme_command_lines_run(tmp_path):
-    """Each labcl_* line of the bash blocks, in the README's order, exits 0."""
+def test_documented_command_lines_run(tmp_path):
+    """Each labcl_* line of the bash blocks, in the documents' order, exits 0 (a line that appeared
+    before, after substitution, runs once)."""
     _needs_the_venv()
     scripts = console_scripts()
     missing = [name for name in scripts if not os.access(VENV_BIN / name, os.X_OK)]
@@ -395,21 +443,25 @@ def test_readme_command_lines_run(tmp_path):
     _workspace(tmp_path)
     env = {**os.environ, "PATH": os.pathsep.join([str(VENV_BIN), os.environ.get("PATH", "")]),
            "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-    ran = []
-    for line in bash_lines():
+    ran: list[str] = []
+    seen: set[tuple[str, ...]] = set()
+    for line in all_bash_lines():
         if not_run_reason(line) is not None:
             continue
         argv = substitute(without_brackets(line.argv, keep=False)) + EXTRA_FLAGS.get(line.argv[0], [])
+        if tuple(argv) in seen:
+            continue
+        seen.add(tuple(argv))
         executable = shutil.which(argv[0], path=env["PATH"])
         assert executable == str(VENV_BIN / argv[0]), f"{argv[0]} resolves to {executable}, not .venv/bin"
         try:
             result = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True,
                                     timeout=RUN_TIMEOUT_S)
         except subprocess.TimeoutExpired:
-            pytest.fail(f"README.md:{line.number}: {line.text}\n  ran as: {shlex.join(argv)}\n"
+            pytest.fail(f"{line.where}: {line.text}\n  ran as: {shlex.join(argv)}\n"
                         f"  did not finish within {RUN_TIMEOUT_S} s")
         if result.returncode != 0:
-            pytest.fail(f"README.md:{line.number}: {line.text}\n  ran as: {shlex.join(argv)} (in a folder laid "
+            pytest.fail(f"{line.where}: {line.text}\n  ran as: {shlex.join(argv)} (in a folder laid "
                         f"out like the repository)\n  exit {result.returncode}\n{result.stdout[-2000:]}\n"
                         f"{result.stderr[-3000:]}")
         ran.append(line.argv[0])

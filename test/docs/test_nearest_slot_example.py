@@ -93,9 +93,9 @@ def test_the_example_runs_as_a_node(child_process, ros_node) -> None:
     assert "in base_link at 7.000000250" in line
 
 
-def test_the_readme_shows_the_example_as_it_is() -> None:
-    """The README's excerpt of the example is the example's own code, not a copy that drifts."""
-    readme = (EXAMPLE.parents[2] / "README.md").read_text()
-    section = readme[readme.index("**Slots for a planner.**"):]
+def test_the_node_page_shows_the_example_as_it_is() -> None:
+    """docs/node.md's excerpt of the example is the example's own code, not a copy that drifts."""
+    page = (EXAMPLE.parents[1] / "node.md").read_text()
+    section = page[page.index("### Slots for a planner"):]
     excerpt = section[section.index("```python\n") + len("```python\n"):section.index("\n```\n")]
     assert "def nearest_slot" in excerpt and excerpt in EXAMPLE.read_text()
