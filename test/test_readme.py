@@ -57,7 +57,6 @@ NOT_RUN: list[tuple[str, str]] = [
     (r"^export FAST(RTPS|DDS)_DEFAULT_PROFILES_FILE=", "needs `ros2 pkg prefix`; the profile itself is used by "
                                                        "the demo and the node tests"),
     (r"^export ROS_DOMAIN_ID=", "the environment of the stress runs that follow it, which are not run here"),
-    (r"^labcl_node( |$)", "a node runs until it is stopped; test/tools/test_node_executable.py starts it"),
     (r"^\.venv/bin/pytest ", "the tests themselves, which `make test` runs"),
     (r"^python -m labcl_ros\.tools\.(stress|latency)( |$)", "the long forms of the stress and latency runs (a "
                                                             "minute and more each); test/hardening and "
