@@ -4,12 +4,20 @@
                                                                               write a dataset
   labcl_synth --stats DIR [--split training|testing]                          label statistics vs PS2.0
   labcl_synth --sheet FILE.jpg --seed S [--count N]                           a contact sheet of images 0..N-1
+  labcl_synth --sequence OUT_BAG --frames N --seed S [--odom-noise F] [--rate HZ] [--odom-rate HZ]
+              [--speed M_S] [--turn auto|none|left|right] [--storage mcap|sqlite3]
+                                                                              a drive along rows of slots as a bag
 
 The dataset holds `training/*.jpg|json` and `testing/all/*.jpg|json` (600 x 600 JPEG, raw DMPR
 label JSON), so every loader of the project reads it like PS2.0. Image i depends only on
 (seed, i): the same seed gives the same files, whatever the count or the number of workers.
 `--near-car F` makes that share of the scenes run their slot rows along the ego car's very side,
 junctions touching it, as real images show them (the default 0 gives the scenes of before).
+
+`--sequence` renders a car driving along the rows of slots of a world larger than one view
+(docs/synthetic_drives.md): /image at --rate, /labels with each mark's and slot's world ID,
+/odom at --odom-rate with --odom-noise (0.02: about 2 % of the distance) and the true pose on
+/ground_truth/odom at every image's stamp. The same arguments write the same bag.
 """
 
 from __future__ import annotations
@@ -32,6 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--stats", type=Path, metavar="DIR", help="print label statistics of DIR beside PS2.0's")
     mode.add_argument("--sheet", type=Path, metavar="FILE", help="write a JPEG contact sheet of the first --count "
                       "images of --seed (default 12), 4 per row at 300 px")
+    mode.add_argument("--sequence", type=Path, metavar="OUT_BAG", help="write a synthetic drive of --frames "
+                      "images as a bag (refused if OUT_BAG exists)")
     parser.add_argument("--count", type=int, help="number of images to write (with --out) or to show (--sheet)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--test-fraction", type=float, default=0.0,
@@ -42,6 +52,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--split", choices=("training", "testing"), default="training",
                         help="split to summarise with --stats (default training)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    drive = parser.add_argument_group("a drive (--sequence)")
+    drive.add_argument("--frames", type=int, help="number of images")
+    drive.add_argument("--rate", type=float, default=10.0, help="images per second (default 10)")
+    drive.add_argument("--odom-rate", type=float, default=50.0, help="odometry messages per second (default 50)")
+    drive.add_argument("--odom-noise", type=float, default=0.0, metavar="F",
+                       help="odometry error as a share of the distance travelled, e.g. 0.02 (default 0)")
+    drive.add_argument("--speed", type=float, default=3.0, metavar="M_S", help="mean speed in m/s (default 3)")
+    drive.add_argument("--turn", choices=("auto", "none", "left", "right"), default="auto",
+                       help="a 90 degree turn into a second aisle (default auto: the seed decides on drives of "
+                       "50 to 200 m)")
+    drive.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage (default mcap)")
     return parser
 
 
@@ -52,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
         return _stats(args.stats, args.split)
     if args.sheet is not None:
         return _sheet(args.sheet, args.seed, 12 if args.count is None else args.count)
+    if args.sequence is not None:
+        return _sequence(args)
     if args.count is None or args.count < 1:
         print(f"{PROG}: error: --out needs --count N with N >= 1", file=sys.stderr)
         return 2
@@ -94,6 +117,38 @@ def _sheet(path: Path, seed: int, count: int) -> int:
         print(f"{PROG}: error: cannot write {path}: {exc.strerror or exc}", file=sys.stderr)
         return 1
     print(f"wrote a contact sheet of {count} images (seed {seed}) to {path} ({path.stat().st_size // 1024} KB)")
+    return 0
+
+
+def _sequence(args: argparse.Namespace) -> int:
+    from labcl_ros.bag.drive_bag import DriveBagConfig, write_drive_bag
+    from labcl_ros.bag.reader import BagError
+    from labcl_ros.data.synth.drive import DriveConfig
+
+    if args.frames is None:
+        print(f"{PROG}: error: --sequence needs --frames N with N >= 1", file=sys.stderr)
+        return 2
+    try:
+        drive = DriveConfig(frames=args.frames, seed=args.seed, rate_hz=args.rate, speed=args.speed, turn=args.turn)
+        config = DriveBagConfig(odom_rate_hz=args.odom_rate, odom_noise=args.odom_noise, storage=args.storage)
+    except ValueError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    if args.sequence.exists() or args.sequence.is_symlink():
+        print(f"{PROG}: error: {args.sequence} already exists; refusing to overwrite it", file=sys.stderr)
+        return 2
+    try:
+        summary = write_drive_bag(args.sequence, drive, config)
+    except ValueError as exc:  # a world too large for one canvas
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except (BagError, OSError) as exc:
+        print(f"{PROG}: error: cannot write {args.sequence}: {exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {summary.frames} frames and {summary.odometry} odometry messages to {summary.path}: "
+          f"{summary.metres:.1f} m driven past {summary.seen_junctions} of the world's {summary.world_junctions} "
+          f"junctions and {summary.seen_slots} of its {summary.world_slots} slots (odometry noise "
+          f"{args.odom_noise:g})")
     return 0
 
 
