@@ -38,3 +38,25 @@ labcl_node:
       metres_per_pixel: 0.016666666666666666   # PS2.0: 10 m over 600 px
       origin_u: -1.0             # pixel column under the frame origin; negative: the image centre
       origin_v: -1.0             # pixel row under the frame origin; negative: the image centre
+
+    tracking:                    # tracks/* topics: junctions and slots with stable IDs across frames
+      enabled: true              # false: no tracks/* messages, the tracks cleared
+      motion_source: auto        # auto (odom while it covers the images, else the images), odometry, image, none
+      candidate_threshold: 0.5   # junctions from this score feed the tracker (decode.score_threshold confirms at once)
+      confirm_hits: 3            # M: under the threshold a track needs M detections ...
+      confirm_window: 5          # ... in the last N frames in view
+      gate_m: 0.4                # association gate: distance (m) ...
+      gate_angle: 0.7            # ... and direction (rad)
+      coast_s: 1.0               # a track missed in view is kept this long (s)
+      out_of_view_s: 20.0        # a track out of view is kept this long (s) ...
+      out_of_view_m: 12.0        # ... within this distance of the car (m)
+      measurement_sigma_m: 0.06  # position noise of one detection (m)
+      drift_per_m: 0.03          # odometry drift: track uncertainty growth per metre driven
+      unknown_motion_s: 0.5      # without ego-motion, carry the tracks on the last velocity this long, then reset
+      odometry_max_age_s: 0.25   # odometry older than the image by more than this does not cover it (s)
+      max_speed_m_s: 15.0        # odometry faster than this is a jump (a reset): new history
+      max_yaw_rate: 2.0          # rad/s, likewise
+      image_min_confidence: 0.3  # image motion below this confidence is unknown
+      output_frame: vehicle      # vehicle (frame_id at the image stamp) or odometry (the odom's frame_id)
+      publish_tentative: false   # publish unconfirmed tracks too (state 0)
+      keep_on_deactivate: false  # lifecycle node: keep the tracks on deactivate

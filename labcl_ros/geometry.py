@@ -103,6 +103,11 @@ def slot_geometry(corners: np.ndarray, depth: np.ndarray) -> SlotGeometry:
     return SlotGeometry(a, b, centre, np.arctan2(into[:, 1], into[:, 0]), width, depth)
 
 
+def quaternion_yaw(x: float, y: float, z: float, w: float) -> float:
+    """The rotation about z of a quaternion (x, y, z, w) (its yaw; roll and pitch are left out)."""
+    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
 def yaw_quaternions(yaw: np.ndarray) -> np.ndarray:
     """(M, 4) quaternions (x, y, z, w) of rotations by `yaw` about z."""
     half = np.asarray(yaw, dtype=np.float64).reshape(-1) / 2.0

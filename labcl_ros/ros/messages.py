@@ -14,9 +14,11 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from labcl_ros.config import DetectorConfig
-from labcl_ros.detector import Detection, vehicle_junctions, vehicle_polygons, vehicle_slots
+from labcl_ros.detector import Detection
 from labcl_ros.geometry import yaw_quaternions
 from labcl_ros.imaging import encode_compressed, encode_raw
+from labcl_ros.tracking.tracker import TrackedFrame, TrackFields
+from labcl_ros.vehicle_frame import VehicleFrame
 from labcl_ros.visualization import JUNCTION_COLOURS_BGR, SLOT_COLOURS_BGR, draw_detection
 
 # One junction per point, little-endian, 4-byte aligned (shape is followed by 3 bytes of padding).
@@ -36,6 +38,21 @@ SLOT_DTYPE = np.dtype({
     "offsets": [0, 4, 8, 12, 16, 20, 24, 28, 32, 36, 40, 44, 48, 52],
     "itemsize": 56,
 })
+# The track clouds: the raw clouds' fields, then the track's ID, its detections so far, the seconds
+# since the last one and its state (labcl_ros.tracking.tracker: 0 tentative, 1 confirmed, 2 coasting).
+_TRACK_FIELDS = {"names": ["track_id", "hits", "age_s", "state"], "formats": ["<u4", "<u4", "<f4", "u1"]}
+
+
+def _with_track_fields(dtype: np.dtype) -> np.dtype:
+    base = dtype.itemsize
+    return np.dtype({"names": [*dtype.names, *_TRACK_FIELDS["names"]],
+                     "formats": [dtype.fields[name][0] for name in dtype.names] + _TRACK_FIELDS["formats"],
+                     "offsets": [dtype.fields[name][1] for name in dtype.names] + [base, base + 4, base + 8, base + 12],
+                     "itemsize": base + 16})
+
+
+TRACK_JUNCTION_DTYPE = _with_track_fields(JUNCTION_DTYPE)
+TRACK_SLOT_DTYPE = _with_track_fields(SLOT_DTYPE)
 _POINT_FIELD_TYPES = {np.dtype("u1"): PointField.UINT8, np.dtype("<u4"): PointField.UINT32,
                       np.dtype("<f4"): PointField.FLOAT32}
 
@@ -48,8 +65,11 @@ def point_fields(dtype: np.dtype) -> list[PointField]:
 
 JUNCTION_FIELDS = point_fields(JUNCTION_DTYPE)
 SLOT_FIELDS = point_fields(SLOT_DTYPE)
+TRACK_JUNCTION_FIELDS = point_fields(TRACK_JUNCTION_DTYPE)
+TRACK_SLOT_FIELDS = point_fields(TRACK_SLOT_DTYPE)
 SLOT_LINE_WIDTH_M = 0.05
 JUNCTION_ARROW_LENGTH_M = 0.5
+SLOT_ID_TEXT_HEIGHT_M = 0.6
 
 
 def byte_array(buffer: bytes | bytearray | memoryview | np.ndarray) -> array.array:
@@ -68,34 +88,47 @@ def _cloud(points: np.ndarray, fields: list[PointField], header: Header) -> Poin
     )
 
 
+def _junction_points(frame: VehicleFrame, dtype: np.dtype) -> np.ndarray:
+    points = np.zeros(len(frame), dtype=dtype)
+    points["x"], points["y"] = frame.xy.T
+    points["yaw"], points["score"], points["shape"] = frame.yaw, frame.score, frame.shape
+    points["u"], points["v"] = frame.uv.T
+    return points
+
+
+def _slot_points(frame: VehicleFrame, dtype: np.dtype) -> np.ndarray:
+    geometry = frame.slots
+    points = np.zeros(frame.slot_count, dtype=dtype)
+    points["x"], points["y"] = geometry.centre.T
+    points["yaw"], points["width"], points["depth"] = geometry.yaw, geometry.width, geometry.depth
+    points["ax"], points["ay"] = geometry.a.T
+    points["bx"], points["by"] = geometry.b.T
+    points["kind"], points["score"] = frame.slot_kind, frame.slot_score
+    points["junction_a"], points["junction_b"] = frame.slot_a, frame.slot_b
+    return points
+
+
+def _track_points(points: np.ndarray, tracks: TrackFields) -> np.ndarray:
+    points["track_id"], points["hits"], points["age_s"], points["state"] = (
+        tracks.track_id, tracks.hits, tracks.age_s, tracks.state)
+    return points
+
+
 def junction_cloud(detection: Detection, config: DetectorConfig, header: Header) -> PointCloud2:
     """One point per junction: x, y, z (m), yaw (rad, REP 103), score, shape (0 T, 1 L), u, v (px)."""
-    points = np.zeros(len(detection.junctions), dtype=JUNCTION_DTYPE)
-    points["x"], points["y"], points["yaw"] = vehicle_junctions(detection, config)
-    points["score"] = detection.junctions.score
-    points["shape"] = detection.junctions.shape
-    points["u"], points["v"], _ = detection.junction_pixels()
-    return _cloud(points, JUNCTION_FIELDS, header)
+    return _cloud(_junction_points(VehicleFrame.from_detection(detection, config), JUNCTION_DTYPE),
+                  JUNCTION_FIELDS, header)
 
 
 def cloud_points(cloud: PointCloud2, dtype: np.dtype = JUNCTION_DTYPE) -> np.ndarray:
-    """The structured array of a `junction_cloud` (or, with SLOT_DTYPE, a `parking_slot_cloud`)
-    message, for subscribers, tests and replay checks."""
+    """The structured array of a `junction_cloud` (or, with SLOT_DTYPE, a `parking_slot_cloud`;
+    with TRACK_*_DTYPE, a track cloud) message, for subscribers, tests and replay checks."""
     return np.frombuffer(memoryview(cloud.data).cast("B"), dtype=dtype, count=cloud.width * cloud.height)
 
 
 def parking_slot_cloud(detection: Detection, config: DetectorConfig, header: Header) -> PointCloud2:
     """One point per slot, as SLOT_DTYPE, in the order of `slot_pose_array`; empty without slots."""
-    slots = detection.slots
-    geometry = vehicle_slots(detection, config)
-    points = np.zeros(len(slots), dtype=SLOT_DTYPE)
-    points["x"], points["y"] = geometry.centre.T
-    points["yaw"], points["width"], points["depth"] = geometry.yaw, geometry.width, geometry.depth
-    points["ax"], points["ay"] = geometry.a.T
-    points["bx"], points["by"] = geometry.b.T
-    points["kind"], points["score"] = slots.kind, slots.score
-    points["junction_a"], points["junction_b"] = slots.a, slots.b
-    return _cloud(points, SLOT_FIELDS, header)
+    return _cloud(_slot_points(VehicleFrame.from_detection(detection, config), SLOT_DTYPE), SLOT_FIELDS, header)
 
 
 def slot_points(cloud: PointCloud2) -> np.ndarray:
@@ -103,13 +136,17 @@ def slot_points(cloud: PointCloud2) -> np.ndarray:
     return cloud_points(cloud, SLOT_DTYPE)
 
 
-def slot_pose_array(detection: Detection, config: DetectorConfig, header: Header) -> PoseArray:
-    """One pose per slot at its centre on the ground, x axis into the slot, z up; empty without slots."""
-    geometry = vehicle_slots(detection, config)
+def _pose_array(frame: VehicleFrame, header: Header) -> PoseArray:
+    geometry = frame.slots
     poses = [Pose(position=Point(x=float(x), y=float(y), z=0.0),
                   orientation=Quaternion(x=float(qx), y=float(qy), z=float(qz), w=float(qw)))
              for (x, y), (qx, qy, qz, qw) in zip(geometry.centre, yaw_quaternions(geometry.yaw))]
     return PoseArray(header=header, poses=poses)
+
+
+def slot_pose_array(detection: Detection, config: DetectorConfig, header: Header) -> PoseArray:
+    """One pose per slot at its centre on the ground, x axis into the slot, z up; empty without slots."""
+    return _pose_array(VehicleFrame.from_detection(detection, config), header)
 
 
 def _rgba(bgr: tuple[int, int, int], alpha: float = 1.0) -> ColorRGBA:
@@ -117,20 +154,27 @@ def _rgba(bgr: tuple[int, int, int], alpha: float = 1.0) -> ColorRGBA:
     return ColorRGBA(r=red / 255.0, g=green / 255.0, b=blue / 255.0, a=alpha)
 
 
-def slot_markers(detection: Detection, config: DetectorConfig, header: Header) -> MarkerArray:
-    """DELETEALL, then per slot a closed LINE_STRIP (ns 'slots'), then per junction an ARROW
-    (ns 'junctions'), all on the ground plane in metres."""
+def _markers(frame: VehicleFrame, header: Header, slot_ids: np.ndarray, junction_ids: np.ndarray,
+             labelled: bool) -> MarkerArray:
     markers = [Marker(header=header, action=Marker.DELETEALL)]
-    for index, (corners, kind) in enumerate(zip(vehicle_polygons(detection, config), detection.slots.kind)):
-        marker = Marker(header=header, ns="slots", id=index, type=Marker.LINE_STRIP, action=Marker.ADD)
+    for marker_id, corners, kind in zip(slot_ids, frame.corners, frame.slot_kind):
+        marker = Marker(header=header, ns="slots", id=int(marker_id), type=Marker.LINE_STRIP, action=Marker.ADD)
         marker.pose.orientation.w = 1.0
         marker.scale.x = SLOT_LINE_WIDTH_M
         marker.color = _rgba(SLOT_COLOURS_BGR.get(int(kind), (255, 255, 255)))
         marker.points = [Point(x=float(x), y=float(y)) for x, y in (*corners, corners[0])]
         markers.append(marker)
-    x, y, yaw = vehicle_junctions(detection, config)
-    for index, (xk, yk, yawk, shape) in enumerate(zip(x, y, yaw, detection.junctions.shape)):
-        marker = Marker(header=header, ns="junctions", id=index, type=Marker.ARROW, action=Marker.ADD)
+    if labelled:
+        for marker_id, (x, y) in zip(slot_ids, frame.slots.centre):
+            text = Marker(header=header, ns="slot_ids", id=int(marker_id), type=Marker.TEXT_VIEW_FACING,
+                          action=Marker.ADD, text=str(int(marker_id)))
+            text.pose.position.x, text.pose.position.y = float(x), float(y)
+            text.pose.orientation.w = 1.0
+            text.scale.z = SLOT_ID_TEXT_HEIGHT_M
+            text.color = _rgba((255, 255, 255))
+            markers.append(text)
+    for marker_id, (xk, yk), yawk, shape in zip(junction_ids, frame.xy, frame.yaw, frame.shape):
+        marker = Marker(header=header, ns="junctions", id=int(marker_id), type=Marker.ARROW, action=Marker.ADD)
         marker.pose.orientation.w = 1.0
         marker.scale.x, marker.scale.y, marker.scale.z = 0.06, 0.15, 0.15  # shaft, head diameter, head length
         marker.color = _rgba(JUNCTION_COLOURS_BGR[int(shape)])
@@ -139,6 +183,37 @@ def slot_markers(detection: Detection, config: DetectorConfig, header: Header) -
         marker.points = [Point(x=float(xk), y=float(yk)), Point(x=float(end_x), y=float(end_y))]
         markers.append(marker)
     return MarkerArray(markers=markers)
+
+
+def slot_markers(detection: Detection, config: DetectorConfig, header: Header) -> MarkerArray:
+    """DELETEALL, then per slot a closed LINE_STRIP (ns 'slots'), then per junction an ARROW
+    (ns 'junctions'), all on the ground plane in metres."""
+    frame = VehicleFrame.from_detection(detection, config)
+    return _markers(frame, header, np.arange(frame.slot_count), np.arange(len(frame)), labelled=False)
+
+
+def track_junction_cloud(tracks: TrackedFrame, header: Header) -> PointCloud2:
+    """`junction_cloud`'s fields per junction track, then track_id, hits, age_s and state."""
+    points = _track_points(_junction_points(tracks.frame, TRACK_JUNCTION_DTYPE), tracks.junctions)
+    return _cloud(points, TRACK_JUNCTION_FIELDS, header)
+
+
+def track_slot_cloud(tracks: TrackedFrame, header: Header) -> PointCloud2:
+    """`parking_slot_cloud`'s fields per slot track (junction_a and junction_b index the same
+    frame's track junction cloud), then track_id, hits, age_s and state."""
+    return _cloud(_track_points(_slot_points(tracks.frame, TRACK_SLOT_DTYPE), tracks.slots), TRACK_SLOT_FIELDS,
+                  header)
+
+
+def track_pose_array(tracks: TrackedFrame, header: Header) -> PoseArray:
+    """One pose per slot track, in the order of `track_slot_cloud`."""
+    return _pose_array(tracks.frame, header)
+
+
+def track_markers(tracks: TrackedFrame, header: Header) -> MarkerArray:
+    """As `slot_markers`, with marker id = track id (RViz keeps a track's marker from frame to
+    frame) and a text marker with each slot track's ID (ns 'slot_ids')."""
+    return _markers(tracks.frame, header, tracks.slots.track_id, tracks.junctions.track_id, labelled=True)
 
 
 def raw_image(image_bgr: np.ndarray, header: Header, encoding: str = "bgr8", padding: int = 0) -> Image:

@@ -17,6 +17,7 @@ from typing import Any
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
 from labcl_ros.config import BACKENDS, ConfigError, DetectorConfig, from_dict, load_yaml, short_repr
+from labcl_ros.tracking.config import MOTION_SOURCES, OUTPUT_FRAMES, TrackingConfig
 
 NODE_NAME = "labcl_node"
 QOS_RELIABILITY_CHOICES = ("auto", "reliable", "best_effort")
@@ -108,6 +109,50 @@ def _detector_specs() -> list[ParameterSpec]:
     return specs
 
 
+# Description, range (or choices) of every TrackingConfig field; the ranges are those of its validate().
+_TRACKING_FIELDS: dict[str, tuple[str, tuple[float, float] | tuple[str, ...] | None]] = {
+    "enabled": ("Track junctions and slots across frames and publish tracks/*; off, no odometry is read", None),
+    "motion_source": ("Ego-motion between frames: auto (odometry while it covers the image stamps, else the "
+                      "images), odometry, image, or none (the car stands still)", MOTION_SOURCES),
+    "candidate_threshold": ("Junctions from this score up feed the tracker; from decode.score_threshold up a "
+                            "detection confirms its track at once", (0.0, 1.0)),
+    "confirm_hits": ("M: detections under the threshold confirm a track after M of the last N frames in view",
+                     (1, 100)),
+    "confirm_window": ("N of the M-of-N confirmation (frames in view)", (1, 100)),
+    "gate_m": ("A detection joins a track within this distance (m)", (1e-3, 10.0)),
+    "gate_angle": ("... and within this angle (rad) of the track's direction", (0.0, math.pi)),
+    "coast_s": ("A track seen confirm_hits times and then missed in view is kept (coasting) this long (s)",
+                (0.0, 3600.0)),
+    "out_of_view_s": ("A track out of view is kept this long (s) ...", (0.0, 3600.0)),
+    "out_of_view_m": ("... and while within this distance (m) of the car", (0.0, 1000.0)),
+    "measurement_sigma_m": ("Position noise (m) of one detection in the track filter", (1e-4, 10.0)),
+    "drift_per_m": ("Growth (m per m driven) of a track's position uncertainty: the odometry's drift",
+                    (0.0, 1.0)),
+    "unknown_motion_s": ("Without a motion estimate the tracks are carried by the last velocity this long (s), "
+                         "then reset", (0.0, 60.0)),
+    "odometry_max_age_s": ("Odometry older than an image by more than this (s) does not cover it", (0.0, 10.0)),
+    "max_speed_m_s": ("Odometry implying a faster motion (m/s) is a jump: a new history", (0.01, 1000.0)),
+    "max_yaw_rate": ("Odometry implying a faster turn (rad/s) is a jump", (0.01, 100.0)),
+    "image_min_confidence": ("Image motion below this confidence is unknown motion", (0.0, 1.0)),
+    "output_frame": ("Frame of tracks/*: vehicle (frame_id at the image's stamp) or odometry (the odometry's "
+                     "frame_id)", OUTPUT_FRAMES),
+    "publish_tentative": ("Publish tentative tracks too (state 0)", None),
+    "keep_on_deactivate": ("Lifecycle node: keep the tracks on deactivate instead of clearing them", None),
+}
+
+
+def _tracking_specs() -> list[ParameterSpec]:
+    defaults = TrackingConfig()
+    specs = []
+    for item in dataclasses.fields(defaults):
+        description, limits = _TRACKING_FIELDS[item.name]  # a new tracking field must be described here
+        choices = limits if limits and isinstance(limits[0], str) else ()
+        value_range = limits if limits and not choices else None
+        specs.append(ParameterSpec(f"tracking.{item.name}", getattr(defaults, item.name), description,
+                                   value_range, choices=choices))
+    return specs
+
+
 PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("model_path", "", "Checkpoint file; empty: the shipped model (labcl_ros/models/"
                   "labcl_light_mixed.pt).", read_only=True),
@@ -126,6 +171,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("frame_id", "base_link", "frame_id of the published junctions, slots and debug image"),
     ParameterSpec("publish_debug_image", False, "Publish debug_image: the input with junctions and slots drawn"),
     *_detector_specs(),
+    *_tracking_specs(),
 )
 PARAMETERS_BY_NAME = {spec.name: spec for spec in PARAMETERS}
 
@@ -143,6 +189,7 @@ class NodeSettings:
     frame_id: str = "base_link"
     publish_debug_image: bool = False
     detector: DetectorConfig = field(default_factory=DetectorConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
 
 
 def settings_from_values(values: dict[str, Any], source: str = "parameters") -> NodeSettings:
@@ -171,13 +218,19 @@ def settings_from_values(values: dict[str, Any], source: str = "parameters") -> 
         if section in sections:
             sections[section][key] = value
     detector = from_dict(DetectorConfig, sections, source)
+    tracking = TrackingConfig(**{name.partition(".")[2]: value for name, value in merged.items()
+                                 if name.startswith("tracking.")})
     try:
         detector.validate()
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from exc
+    try:
+        tracking.validate()
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: tracking.{exc}") from exc  # its messages start with the field's name
     plain = {name: merged[name] for name in ("model_path", "device", "require_device", "backend", "compressed",
                                              "qos_reliability", "frame_id", "publish_debug_image")}
-    return NodeSettings(**plain, detector=detector)
+    return NodeSettings(**plain, detector=detector, tracking=tracking)
 
 
 def _flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -24,6 +24,12 @@ examples:
   labcl_replay drive_bag --out drive_detections --params config/labcl.yaml --video drive.mp4
   labcl_replay --make-bag ps2.0/testing/all --out ps2_test --rate 10 --compressed
   labcl_replay ps2_test --out ps2_test_det --pred-dir pred --labels-dir gt && labcl_eval --gt gt --pred pred
+  labcl_replay drive_bag --out drive_tracks --odom-topic /odom --track-pred-dir tracked --labels-dir gt
+
+Tracking (the params file's tracking.*, on by default) runs the node's tracker over the frames in
+order with the bag's nav_msgs/Odometry (--odom-topic, found when there is exactly one) and writes
+/tracks/junctions, /tracks/parking_slots, /tracks/slot_poses and /tracks/slots; --track-pred-dir
+writes the tracks inside each image as prediction files, read as --pred-dir's are.
 
 Bags made with --make-bag carry a /labels topic with each image's file stem and DMPR label;
 --pred-dir, --labels-dir and --frames-dir name their files after those stems (other bags: after
@@ -54,6 +60,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--video", type=Path, help="write an MP4 (mp4v) of the annotated frames")
     run.add_argument("--pred-dir", type=Path, help="write DMPR predictions with scores here (for labcl_eval --pred)")
     run.add_argument("--labels-dir", type=Path, help="write the bag's own labels here (for labcl_eval --gt)")
+    run.add_argument("--odom-topic", help="nav_msgs/Odometry topic for the tracker's ego-motion (default: the "
+                     "bag's only one, if any)")
+    run.add_argument("--track-pred-dir", type=Path, help="write the tracks inside each image as DMPR predictions "
+                     "here (for labcl_eval --pred)")
     run.add_argument("--batch-size", type=int, default=8, help="frames per forward pass (default 8)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -122,6 +132,7 @@ def _replay(args: argparse.Namespace) -> int:
     settings = load_params_file(args.params) if args.params is not None else NodeSettings(device="cpu")
     options = ReplayOptions(
         in_bag=args.in_bag, out_bag=args.out, topic=args.topic, storage=args.storage, config=settings.detector,
+        tracking=settings.tracking, odom_topic=args.odom_topic, track_pred_dir=args.track_pred_dir,
         frame_id=settings.frame_id, model=args.model or (Path(settings.model_path) if settings.model_path else None),
         device=args.device or settings.device, backend=settings.backend,
         debug_image=args.debug_image or settings.publish_debug_image,

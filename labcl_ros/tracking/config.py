@@ -49,6 +49,9 @@ class TrackingConfig:
     output_frame: str = "vehicle"
     # Tentative tracks (not yet confirmed) are published too, with state 0.
     publish_tentative: bool = False
+    # The lifecycle node's deactivate keeps the tracks (else clears them); after a pause longer than
+    # unknown_motion_s without odometry covering it they start again anyway.
+    keep_on_deactivate: bool = False
 
     def validate(self) -> None:
         if self.motion_source not in MOTION_SOURCES:

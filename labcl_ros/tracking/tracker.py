@@ -22,9 +22,9 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from labcl_ros.config import DetectorConfig
-from labcl_ros.geometry import slot_geometry, vehicle_to_pixels
+from labcl_ros.geometry import direction_from_pixels, pixel_yaw_to_vehicle, slot_geometry, vehicle_to_pixels
 from labcl_ros.slots import slot_depths
-from labcl_ros.structures import SHAPE_L, SHAPE_T
+from labcl_ros.structures import SHAPE_L, SHAPE_T, Junctions, Slots
 from labcl_ros.tracking.config import TrackingConfig
 from labcl_ros.tracking.ego_motion import Motion
 from labcl_ros.tracking.se2 import IDENTITY, apply, compose, distance, inverse, wrap
@@ -60,6 +60,27 @@ class TrackedFrame:
     junctions: TrackFields
     slots: TrackFields
     reset: bool  # the tracks were started afresh at this frame (cut, reset or motion lost)
+
+    def in_image(self, config: DetectorConfig) -> tuple[Junctions, Slots]:
+        """The tracks inside the part of the image where the detector reports junctions (within
+        `decode.boundary`), in normalised coordinates of the image, as a detection holds them: what
+        a scorer reads from a prediction file. Slots need both junctions inside. The tracks must be
+        in the vehicle frame."""
+        frame, boundary = self.frame, config.decode.boundary
+        width, height = frame.image_size
+        x, y = frame.uv[:, 0] / width, frame.uv[:, 1] / height
+        inside = (x >= boundary) & (x <= 1 - boundary) & (y >= boundary) & (y <= 1 - boundary)
+        keep = np.nonzero(inside)[0]
+        direction = direction_from_pixels(pixel_yaw_to_vehicle(frame.yaw[keep]), frame.image_size)
+        junctions = Junctions(x[keep], y[keep], direction, frame.shape[keep], frame.score[keep])
+        new_index = np.full(len(frame), -1, dtype=np.int64)
+        new_index[keep] = np.arange(len(keep))
+        a, b = new_index[frame.slot_a], new_index[frame.slot_b]
+        both = (a >= 0) & (b >= 0)
+        u, v = vehicle_to_pixels(frame.corners[both, :, 0], frame.corners[both, :, 1], config.geometry,
+                                 frame.image_size)
+        polygon = np.stack([u / width, v / height], axis=-1)
+        return junctions, Slots(a[both], b[both], frame.slot_score[both], frame.slot_kind[both], polygon)
 
 
 @dataclass

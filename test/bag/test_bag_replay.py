@@ -27,7 +27,7 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
 from labcl_ros.bag.reader import BagError, ImageBag
-from labcl_ros.bag.replay import OUTPUT_TYPES, ReplayOptions, replay
+from labcl_ros.bag.replay import OUTPUT_TYPES, TRACK_TOPICS, ReplayOptions, replay
 from labcl_ros.config import DetectorConfig
 from labcl_ros.data.labels import prediction_dict
 from labcl_ros.detector import Detector, vehicle_junctions, vehicle_polygons, vehicle_slots
@@ -90,7 +90,7 @@ def test_round_trip_matches_detect(tmp_path: Path, bag_of, scene_folder: Path, d
                             frame_id="base_link", debug_image=True, batch_size=3, progress=False)
     summary = replay(options, detector)
     topics = _read_back(tmp_path / "out")
-    assert sorted(topics) == ["/debug_image", *OUTPUT_TOPICS]
+    assert sorted(topics) == sorted(["/debug_image", *OUTPUT_TOPICS, *TRACK_TOPICS])
     inputs = {name: messages for name, messages in _read_back(source).items() if name.startswith("/image")}
     (image_topic, image_messages), = inputs.items()
     assert summary.topic == image_topic and summary.frames == len(image_messages) == 4
@@ -206,9 +206,11 @@ def test_replay_writes_what_the_live_node_publishes(tmp_path: Path, bag_of, tiny
     replay(ReplayOptions(source, tmp_path / "out", config=low_threshold, batch_size=1, progress=False),
            Detector(tiny_checkpoint, low_threshold, "cpu"))
     with AnyReader([tmp_path / "out"]) as reader:
-        assert {c.topic: c.msgtype for c in reader.connections} == {t: OUTPUT_TYPES[t] for t in OUTPUT_TOPICS}
+        assert {c.topic: c.msgtype for c in reader.connections} == {
+            t: OUTPUT_TYPES[t] for t in (*OUTPUT_TOPICS, *TRACK_TOPICS)}
         replayed: dict[str, list] = {topic: [] for topic in OUTPUT_TOPICS}
-        for connection, _, raw in reader.messages():
+        for connection, _, raw in reader.messages(connections=[c for c in reader.connections
+                                                               if c.topic in OUTPUT_TOPICS]):
             replayed[connection.topic].append(deserialize_message(bytes(raw), OUTPUT_CLASSES[connection.topic]))
     for topic in OUTPUT_TOPICS:
         assert len(replayed[topic]) == len(frames)
@@ -268,11 +270,11 @@ class _InterruptedDetector(Detector):
 
     calls = 0
 
-    def detect_batch(self, images):
+    def detect_batch(self, images, config=None):
         self.calls += 1
         if self.calls == 2:
             raise KeyboardInterrupt
-        return super().detect_batch(images)
+        return super().detect_batch(images, config)
 
 
 def test_an_interrupted_run_leaves_no_half_bag(tmp_path: Path, bag_of, tiny_checkpoint: Path) -> None:

@@ -23,6 +23,8 @@ labcl_node:
     publish_debug_image: true
     decode:
       score_threshold: {threshold}
+    tracking:
+      enabled: {tracking}
 """
 
 
@@ -31,7 +33,7 @@ def _junction_counts(path: Path) -> tuple[list[int], set[str], set[str]]:
         counts, frames = [], set()
         for connection, _, raw in reader.messages():
             message = reader.deserialize(raw, connection.msgtype)
-            headers = [m.header for m in message.markers] if connection.topic == "/slots" else [message.header]
+            headers = [m.header for m in message.markers] if connection.topic.endswith("/slots") else [message.header]
             frames.update(header.frame_id for header in headers)
             if connection.topic == "/junctions":
                 counts.append(int(message.width))
@@ -41,16 +43,18 @@ def _junction_counts(path: Path) -> tuple[list[int], set[str], set[str]]:
 def test_params_file_sets_thresholds_frame_and_debug_image(tmp_path: Path, bag_of, tiny_checkpoint: Path,
                                                            capsys: pytest.CaptureFixture) -> None:
     counts = {}
-    for threshold in (0.05, 0.999):
+    tracks = {"/tracks/junctions", "/tracks/parking_slots", "/tracks/slot_poses", "/tracks/slots"}
+    for threshold, tracking in ((0.05, "true"), (0.999, "false")):
         params = tmp_path / f"params_{threshold}.yaml"
-        params.write_text(PARAMS.format(threshold=threshold))
+        params.write_text(PARAMS.format(threshold=threshold, tracking=tracking))
         out = tmp_path / f"out_{threshold}"
         assert main([str(bag_of("mcap", False)), "--out", str(out), "--params", str(params), "--model",
                      str(tiny_checkpoint), "--no-progress", "--batch-size", "3"]) == 0
         assert "4 frames from /image" in capsys.readouterr().out
         counts[threshold], frames, topics = _junction_counts(out)
         assert frames == {"odom"}
-        assert topics == {"/junctions", "/parking_slots", "/slot_poses", "/slots", "/debug_image"}
+        raw = {"/junctions", "/parking_slots", "/slot_poses", "/slots", "/debug_image"}
+        assert topics == (raw | tracks if tracking == "true" else raw)
     assert sum(counts[0.05]) > 0 and sum(counts[0.999]) == 0
     assert np.all(np.array(counts[0.05]) >= np.array(counts[0.999]))
 
