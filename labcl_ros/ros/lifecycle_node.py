@@ -62,6 +62,7 @@ class LabclLifecycleNode(SlotDetectionMixin, LifecycleNode):
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._deactivate()
+        self.get_logger().info(f"inactive: unsubscribed from {self._topic}")
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -71,6 +72,7 @@ class LabclLifecycleNode(SlotDetectionMixin, LifecycleNode):
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._release()
+        self.get_logger().info(f"shut down from {state.label}: finalized")
         return super().on_shutdown(state)
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:

@@ -54,6 +54,9 @@ wait_for = lifecycle.wait_for
 TEST_CONFIG = DetectorConfig(decode=DecodeConfig(score_threshold=0.0))
 NODE_PARAMETERS = {"device": "cpu", "decode.score_threshold": 0.0, "qos_reliability": "reliable"}
 EXIT_WITHIN_S = 60.0  # a node that ignores SIGINT would hang for ever; a busy machine takes seconds
+# A namespace of this file's own: test_node.py looks nodes up by the name labcl_node in /, and a
+# node of a context shut down here can linger in the graph for a moment.
+NAMESPACE = "/lifecycle_test"
 
 
 def stamp_of(message) -> tuple[int, int]:
@@ -65,7 +68,7 @@ class Manager:
     services), feeds it frames and listens to its junctions, /diagnostics and /rosout, spinning
     on one executor in a background thread."""
 
-    def __init__(self, context: Context, checkpoint: Path, namespace: str = "/") -> None:
+    def __init__(self, context: Context, checkpoint: Path, namespace: str = NAMESPACE) -> None:
         values = {"model_path": str(checkpoint), **NODE_PARAMETERS}
         self.node = LabclLifecycleNode(context=context, namespace=namespace,
                                        parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
@@ -190,7 +193,7 @@ def test_outputs_only_while_active_and_no_image_callback_after_deactivate(stack:
     stack.lifecycle.walk("configure")
     assert stack.lifecycle.state() == "inactive"
     assert stack.node.detector is not None and stack.node.detector.model_path == tiny_checkpoint
-    assert not stack.subscribed() and "/junctions" in stack.topics()  # loaded, outputs made, no input
+    assert not stack.subscribed() and f"{NAMESPACE}/junctions" in stack.topics()  # loaded, outputs, no input
     assert stack.diagnostics_when("inactive", model=str(tiny_checkpoint))
 
     stack.lifecycle.walk("activate")
@@ -199,7 +202,7 @@ def test_outputs_only_while_active_and_no_image_callback_after_deactivate(stack:
     first = stack.answer(0, 100)
     assert stamp_of(first) == (100, 12345) and first.header.frame_id == "base_link"
     assert_same_points(first, expected_junctions(reference, 0, first))
-    stack.diagnostics_when("active", frames_processed="1", topic="/image")
+    stack.diagnostics_when("active", frames_processed="1", topic=f"{NAMESPACE}/image")
 
     stack.lifecycle.walk("deactivate")
     assert stack.lifecycle.state() == "inactive" and not stack.subscribed()
@@ -226,7 +229,7 @@ def test_read_only_parameters_wait_for_cleanup_then_the_model_is_swapped(stack: 
         assert not result.successful and "unconfigured" in result.reason, result.reason
     stack.lifecycle.walk("deactivate", "cleanup")
     assert stack.lifecycle.state() == "unconfigured" and stack.node.detector is None
-    assert not ({"/junctions", "/slots", "/image"} & stack.topics())  # outputs destroyed with the model
+    assert stack.topics() == set()  # outputs destroyed with the model
     assert all(r.successful for r in stack.set(model_path=str(other_checkpoint), backend="torch"))
 
     stack.lifecycle.walk("configure", "activate")

@@ -1,8 +1,10 @@
 """The colcon-installed `labcl_node`, started the way `ros2 run labcl_ros labcl_node` starts it:
-frames in over DDS, detections back, then Ctrl-C (SIGINT) or SIGTERM ends it cleanly."""
+frames in over DDS, detections back, then Ctrl-C (SIGINT) or SIGTERM ends it cleanly; and the
+installed `labcl_lifecycle_node`, driven over its lifecycle services."""
 
 from __future__ import annotations
 
+import importlib.util
 import signal
 import subprocess
 import time
@@ -16,12 +18,18 @@ from sensor_msgs.msg import Image, PointCloud2
 
 from labcl_ros.imaging import encode_raw
 from labcl_ros.ros.messages import byte_array, cloud_points
+from labcl_ros.ros.spinning import BackgroundSpin
 
 pytestmark = pytest.mark.slow
 DEADLINE_S = 120.0  # start-up includes importing torch; only for failing instead of hanging
 # Only for a node that ignores the signal (it would hang for ever): a busy machine takes seconds to
 # exit. That the worker does not hold the exit is test_node.py's test_destroying_the_node_ends_its_worker.
 EXIT_WITHIN_S = 60.0
+
+_spec = importlib.util.spec_from_file_location("labcl_test_lifecycle_client",
+                                               Path(__file__).parents[1] / "ros" / "lifecycle_client.py")
+lifecycle = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(lifecycle)
 
 
 def _frame(index: int) -> Image:
@@ -108,3 +116,30 @@ def test_installed_node_refuses_a_missing_model(colcon_install: Path, installed_
     result = subprocess.run(command, env=installed_env, capture_output=True, text=True, timeout=DEADLINE_S)
     assert result.returncode == 1
     assert result.stderr.strip() == f"labcl_node: error: {tmp_path / 'missing.pt'}: checkpoint file not found"
+
+
+def test_installed_lifecycle_node_starts_unconfigured_and_stops_on_signal(colcon_install: Path, installed_env: dict,
+                                                                          ros2_run_command, tiny_checkpoint: Path,
+                                                                          child_process, ros_node) -> None:
+    """`ros2 run labcl_ros labcl_lifecycle_node`: named labcl_node, unconfigured until a manager
+    configures it (test/ros/test_lifecycle_node.py drives every transition of it)."""
+    command = ros2_run_command(colcon_install, "labcl_lifecycle_node", "--ros-args", "-r", "__ns:=/installed_lifecycle",
+                               "-p", f"model_path:={tiny_checkpoint}", "-p", "device:=cpu")
+    process = child_process(command, env=installed_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    node, context = ros_node("labcl_lifecycle_process_test")
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    with BackgroundSpin(executor):
+        client = lifecycle.LifecycleClient(node, "/installed_lifecycle/labcl_node")
+        assert process.poll() is None
+        assert client.state() == "unconfigured"
+        client.walk("configure", "activate")
+        assert client.state() == "active"
+    process.send_signal(signal.SIGINT)
+    try:
+        _, stderr = process.communicate(timeout=EXIT_WITHIN_S)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        raise AssertionError(f"labcl_lifecycle_node did not exit within {EXIT_WITHIN_S} s of SIGINT") from None
+    assert process.returncode == 0, stderr
+    assert "Traceback" not in stderr
