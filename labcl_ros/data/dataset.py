@@ -23,7 +23,7 @@ from labcl_ros.structures import SHAPE_UNKNOWN, Junctions
 LOG = logging.getLogger(__name__)
 S = TypeVar("S")  # a sample description
 L = TypeVar("L")  # its labels
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".webp")  # .webp: the PSDet data pack (labcl_train --make-pack)
 SPLIT_DIRS = {"training": ("training",), "testing": ("testing", "all")}
 
 

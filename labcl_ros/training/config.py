@@ -121,10 +121,20 @@ class DataSource:
     # Cells of a view that reach into it, and hold no label, are left out of junction against
     # background and of the contrastive anchors: unlabelled there is not background. 0: off.
     unlabelled_border: float = 0.0
+    # Folders read instead, the first that exists, when `path` does not: a data pack in the
+    # checkout (labcl_ros.data.psdet_pack) first, the full copy it was made from after it.
+    fallback_paths: list[str] = field(default_factory=list)
+    # Left out of the run, with a line in the log, when no folder of it exists (the mixture's other
+    # sources share its draws); a missing required source is an error.
+    optional: bool = False
 
     @property
     def own_size(self) -> bool:
         return self.format == "psdet" and self.strip_layout == "own_size"
+
+    def existing_path(self) -> str | None:
+        """The first of `path` and `fallback_paths` that is a folder, or None."""
+        return next((path for path in (self.path, *self.fallback_paths) if Path(path).is_dir()), None)
 
     def validate(self) -> None:
         if self.format not in DATA_FORMATS:

@@ -5,6 +5,7 @@ class frequencies q_k, and an epoch-aware sampler that makes every view a functi
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -80,6 +81,9 @@ class DataSplits:
     val_source: str  # where the validation images come from
     source_sizes: list[int] = field(default_factory=list)  # training images per source, in order
     val_strips: list[LoadedSample] = field(default_factory=list)  # PSDet validation canvases (positions)
+    sources: list[DataSource] = field(default_factory=list)  # the sources that loaded, in order
+    source_paths: list[str] = field(default_factory=list)  # the folder each of them was read from
+    left_out: list[str] = field(default_factory=list)  # one line per optional source not found
 
 
 def strips_per_drive(items: list[LoadedSample]) -> dict[str, int]:
@@ -171,13 +175,22 @@ def load_splits(root: str | Path, config: TrainConfig, with_validation: bool = T
 
 
 def load_sources(sources: list[DataSource], config: TrainConfig, with_validation: bool = True) -> DataSplits:
-    """Every source's training and validation images; a source without usable training images is an error."""
+    """Every source's training and validation images, each read from the first of its folders that
+    exists; a source without usable training images, or a required one with no folder, is an error."""
     train: list[LoadedSample] = []
     val: list[LoadedSample] = []
     val_strips: list[LoadedSample] = []
     skipped: list[str] = []
-    sizes, described = [], []
+    sizes, described, used, paths, left_out = [], [], [], [], []
     for source in sources:
+        path = source.existing_path()
+        tried = ", ".join((source.path, *source.fallback_paths))
+        if path is None and source.optional:
+            left_out.append(f"data: left out the optional source {tried} (no such folder)")
+            continue
+        if path is None:
+            raise FileNotFoundError(f"data: no folder of the source {tried} exists")
+        source = dataclasses.replace(source, path=path, fallback_paths=[])
         if source.format == "psdet":
             part, part_val, bad = _psdet_source(source, config, with_validation)
             val_strips += part_val
@@ -191,7 +204,11 @@ def load_sources(sources: list[DataSource], config: TrainConfig, with_validation
             raise ValueError(f"{source.path}: no usable training images ({len(bad)} skipped)")
         train += part
         sizes.append(len(part))
-    return DataSplits(train, val, skipped, "; ".join(described), sizes, val_strips)
+        used.append(source)
+        paths.append(path)
+    if not used:
+        raise FileNotFoundError(f"data: none of the sources exists ({'; '.join(left_out)})")
+    return DataSplits(train, val, skipped, "; ".join(described), sizes, val_strips, used, paths, left_out)
 
 
 def _ps2_source(source: DataSource, config: TrainConfig, with_validation: bool

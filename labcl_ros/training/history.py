@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 
 from labcl_ros.training.objective import LOSS_NAMES
 
-COLUMNS = ("epoch", "lr", "loss", *LOSS_NAMES, "junction_precision", "junction_recall", "junction_f1",
+COLUMNS = ("epoch", "steps", "lr", "loss", *LOSS_NAMES, "junction_precision", "junction_recall", "junction_f1",
            "slot_precision", "slot_recall", "slot_f1", "strip_precision", "strip_recall", "strip_f1",
            "score", "raw_score", "seconds")  # raw_score: the weights as trained, when an average validates
 

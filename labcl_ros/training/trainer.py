@@ -5,13 +5,16 @@ running sums of the epoch, the history, the random states and, with `ema_decay`,
 average of the weights, all as tensors, numbers, strings, lists and dicts (it loads with
 `torch.load(weights_only=True)`). Every augmentation and every sampled anchor is drawn from
 generators seeded by (seed, epoch, image or step), so a resumed run, even one stopped mid-epoch,
-continues exactly as the uninterrupted run would have.
+continues exactly as the uninterrupted run would have. A run with a time budget that stops
+mid-epoch validates there and logs a row for the part of the epoch it trained (its `epoch` a
+fraction, `steps` the steps so far); the epoch stays open, so a resume finishes it exactly as well.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import random
 import signal
 import sys
@@ -34,6 +37,7 @@ from labcl_ros.model.backbones import added_blocks
 from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
 from labcl_ros.model.network import TRAINING_ONLY_PREFIXES, LaBCLNet
 from labcl_ros.training.averaging import WeightAverage
+from labcl_ros.training.budget import TimeBudget
 from labcl_ros.training.config import TrainConfig
 from labcl_ros.training.data import (
     TARGET_NAMES,
@@ -58,6 +62,8 @@ from labcl_ros.training.objective import LOSS_NAMES, Objective
 from labcl_ros.training.validation import selection_score, validate, validate_strips
 
 LAST, BEST = "last.pt", "best.pt"
+# Validation images per set timed before a budgeted run, to estimate what validating them all costs.
+CLOSING_PROBE_IMAGES = 8
 PLOT_INTERVAL_S = 60.0  # drawing the curves costs seconds: redraw at most this often, and at the end
 
 
@@ -110,6 +116,11 @@ def parameter_groups(model: torch.nn.Module, lr: float, factors: dict[str, float
             for prefix, params in by_factor.items() if params]
 
 
+def usable_cpus() -> int:
+    """The cores this process may run on (its affinity, where the system has one)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def _step_generator(seed: int, epoch: int, step: int) -> torch.Generator:
     value = int(np.random.SeedSequence([seed, epoch, step]).generate_state(1, dtype=np.uint64)[0] >> 1)
     return torch.Generator().manual_seed(value)
@@ -121,12 +132,15 @@ class Trainer:
                  progress: bool = True, init_method: str | None = None,
                  log: Callable[[str], None] | None = None,
                  step_callback: Callable[[Trainer], None] | None = None,
-                 init: str | Path | None = None, continue_hint: str | None = None) -> None:
+                 init: str | Path | None = None, continue_hint: str | None = None,
+                 budget: TimeBudget | None = None) -> None:
         """`data_root`: one PS2.0-layout folder, or None for the config's `data` mixture.
         `init`: start from a model's weights (a fresh run; training-only parts the file lacks
         start from scratch); `resume`: continue a run exactly. `continue_hint`: what the
         interrupted line tells the user to run (a caller that resumes by itself, such as the
-        ablation, names its own command); default `--resume` of the checkpoint written."""
+        ablation, names its own command); default `--resume` of the checkpoint written.
+        `budget`: the wall-clock end of the run (labcl_ros.training.budget); its clock may have
+        started before this call, so that loading the data counts."""
         config.validate()
         self.config = config
         self.context = context or context_from_environment()
@@ -138,6 +152,9 @@ class Trainer:
         self.step_callback = step_callback
         self.continue_hint = continue_hint
         self.stop_requested = False
+        self.budget = budget
+        self.steps_this_run = 0
+        self._epoch_steps = 0  # steps in the current epoch when it is complete
         self._last_plot = -math.inf
 
         if data_root is not None:
@@ -145,9 +162,12 @@ class Trainer:
             self.data_description = str(data_root)
         elif config.data:
             self.splits = load_sources(config.data, config, with_validation=self.context.is_main)
-            self.data_description = ", ".join(f"{s.path} ({s.format}, weight {s.weight:g})" for s in config.data)
+            self.data_description = ", ".join(f"{path} ({s.format}, weight {s.weight:g})"
+                                              for s, path in zip(self.splits.sources, self.splits.source_paths))
         else:
             raise ValueError("no training data: give a dataset folder or list sources under 'data' in the config")
+        for line in self.splits.left_out:
+            self.log(line)
         if self.splits.skipped and self.context.is_main:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             (self.out_dir / "skipped.txt").write_text("".join(f"{line}\n" for line in self.splits.skipped))
@@ -191,6 +211,12 @@ class Trainer:
         self.objective = Objective(config.loss, self.frequencies, config.model.projector_out, self.device,
                                    self.context, bf16=self.bf16)
         self.dataset = ViewDataset(self.splits.train, config, self.objective.views)
+        # A recipe's loader workers are for the machine it was written for: on fewer cores they
+        # only compete with the step. Views do not depend on the worker count.
+        self.workers = min(config.workers, max(usable_cpus() - 1, 0))
+        if self.workers < config.workers:
+            self.log(f"data loader: {self.workers} worker processes instead of the config's {config.workers} "
+                     f"on {usable_cpus()} usable cores")
         self.sampler = self._sampler()
         self.epoch = 0  # epochs completed
         self.step = 0  # steps completed within the current epoch
@@ -218,7 +244,7 @@ class Trainer:
         sizes = self.splits.source_sizes
         if len(sizes) <= 1 and config.steps_per_epoch is None:
             return EpochSampler(len(self.dataset), config.seed, context.rank, context.world_size)
-        weights = [source.weight for source in config.data] if len(sizes) == len(config.data) else [1.0] * len(sizes)
+        weights = [source.weight for source in self.splits.sources] if self.splits.sources else [1.0] * len(sizes)
         draws = (config.steps_per_epoch * config.batch_size * context.world_size if config.steps_per_epoch
                  else sum(sizes))
         group = config.batch_size * context.world_size if config.one_source_per_batch else 1
@@ -343,16 +369,24 @@ class Trainer:
         return self.config.lr * self.config.lr_decay_factor ** decays
 
     def fit(self) -> str:
-        """Train to the configured epochs; 'finished', or 'interrupted' after Ctrl-C (checkpoint written)."""
+        """Train to the configured epochs; 'finished', 'interrupted' after Ctrl-C (checkpoint
+        written), or 'budget' when the time budget ended it (validated, checkpoints written)."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.log(f"training on {len(self.splits.train)} images ({self.data_description}), validating on "
                  f"{self.splits.val_source}; device {self.device}, world size {self.context.world_size}; "
                  f"q_id {self.frequencies['id'][1]:.5f}, q_L {self.frequencies['shape'][1]:.4f}")
+        if self.budget is not None:
+            self._measure_closing()
         previous = self._install_signal_handlers()
         try:
             while self.epoch < self.config.epochs:
+                # At an epoch's end, already validated and written.
+                if any_rank(self._out_of_time(), self.context, self.device):
+                    return self._budget_spent(stopped_mid_epoch=False)
                 epoch_start = time.perf_counter() - self.sums.get("seconds", 0.0)
                 if not self._train_epoch(self.epoch, epoch_start):
+                    if self.budget is not None and not self.stop_requested:
+                        return self._budget_spent(stopped_mid_epoch=True)
                     self.save(LAST)
                     self.plot()
                     self.log(f"interrupted: wrote {self.out_dir / LAST} (epoch {self.epoch + 1}, step {self.step}); "
@@ -378,11 +412,12 @@ class Trainer:
         self.model.train()
         self.sampler.set_epoch(epoch, self.step * config.batch_size)
         loader = DataLoader(self.dataset, batch_size=config.batch_size, sampler=self.sampler,
-                            num_workers=config.workers, pin_memory=self.device.type == "cuda",
-                            worker_init_fn=_ignore_interrupts if config.workers else None)
-        total_steps = self.step + math.ceil(len(self.sampler) / config.batch_size)
-        bar = tqdm(total=total_steps, initial=self.step, desc=f"epoch {epoch + 1}/{config.epochs}",
+                            num_workers=self.workers, pin_memory=self.device.type == "cuda",
+                            worker_init_fn=_ignore_interrupts if self.workers else None)
+        self._epoch_steps = self.step + math.ceil(len(self.sampler) / config.batch_size)
+        bar = tqdm(total=self._epoch_steps, initial=self.step, desc=f"epoch {epoch + 1}/{config.epochs}",
                    disable=not self.progress, dynamic_ncols=True, leave=True)
+        step_start = time.perf_counter()
         try:
             for batch in loader:
                 parts, total = self._train_step(batch, epoch)
@@ -393,13 +428,20 @@ class Trainer:
                 self.sums["seconds"] = time.perf_counter() - epoch_start
                 self.step += 1
                 self.global_step += 1
+                self.steps_this_run += 1
+                if self.budget is not None:
+                    now = time.perf_counter()
+                    self.budget.note_step(now - step_start)
+                    step_start = now
                 bar.update(1)
                 count = self.sums["count"]
                 bar.set_postfix({name: f"{self.sums[name] / count:.3g}" for name in ("loss", *LOSS_NAMES)
                                  if name in self.sums}, refresh=False)
                 if self.step_callback is not None:
                     self.step_callback(self)
-                if any_rank(self.stop_requested, self.context, self.device):
+                # The epoch's last step is followed by its own validation: no early stop there.
+                last_step = self.step >= self._epoch_steps
+                if any_rank(self.stop_requested or (not last_step and self._out_of_time()), self.context, self.device):
                     return False
         finally:
             bar.close()
@@ -426,33 +468,90 @@ class Trainer:
             self.average.update(self.model)
         return result.parts, float(result.total.detach())
 
-    def _end_epoch(self, seconds: float) -> None:
-        epoch = self.epoch
+    def _epoch_row(self, epoch: float, seconds: float) -> dict[str, Any]:
+        """The log row of the steps since the epoch began: their mean losses and how long they took."""
         count = max(self.sums.get("count", 1.0), 1.0)
-        row: dict[str, Any] = {"epoch": epoch + 1, "lr": self.learning_rate(epoch), "seconds": round(seconds, 2)}
+        row: dict[str, Any] = {"epoch": epoch, "steps": int(self.sums.get("count", 0)),
+                               "lr": self.learning_rate(self.epoch), "seconds": round(seconds, 2)}
         row.update({name: self.sums[name] / count for name in ("loss", *LOSS_NAMES) if name in self.sums})
-        validate_now = (epoch + 1) % self.config.val_every == 0 or epoch + 1 == self.config.epochs
-        improved = False
-        if self.context.is_main and validate_now and (self.splits.val or self.splits.val_strips):
-            metrics = self._validate(self.scored_model)
-            score = selection_score(metrics)
-            row.update(metrics, score=score)
-            if self.average is not None:  # the weights as trained, beside their average
-                row["raw_score"] = selection_score(self._validate(self.model))
-            improved = score > self.best_score
-            if improved:
-                self.best_score = score
-            self.log(self._summary_line(row))
-        self.history.append(row)
-        self.epoch, self.step, self.sums = epoch + 1, 0, {}
+        return row
+
+    def _score(self, row: dict[str, Any]) -> bool:
+        """Validate into `row` (main process, where there are validation images); True when the
+        score is the best so far."""
+        if not (self.context.is_main and (self.splits.val or self.splits.val_strips)):
+            return False
+        metrics = self._validate(self.scored_model)
+        score = selection_score(metrics)
+        row.update(metrics, score=score)
+        if self.average is not None:  # the weights as trained, beside their average
+            row["raw_score"] = selection_score(self._validate(self.model))
+        self.log(self._summary_line(row))
+        improved = score > self.best_score
+        if improved:
+            self.best_score = score
+        return improved
+
+    def _write(self, improved: bool, final: bool) -> None:
         if self.context.is_main:
             self.save(LAST)
             if improved:
                 self.save(BEST)
             write_csv(self.out_dir / "log.csv", self.history)
-            if self.epoch == self.config.epochs or time.monotonic() - self._last_plot >= PLOT_INTERVAL_S:
+            if final or time.monotonic() - self._last_plot >= PLOT_INTERVAL_S:
                 self.plot()
         barrier(self.context)
+
+    def _end_epoch(self, seconds: float) -> None:
+        epoch = self.epoch
+        row = self._epoch_row(epoch + 1, seconds)
+        validate_now = (epoch + 1) % self.config.val_every == 0 or epoch + 1 == self.config.epochs
+        improved = self._score(row) if validate_now else False
+        self.history.append(row)
+        self.epoch, self.step, self.sums = epoch + 1, 0, {}
+        self._write(improved, final=self.epoch == self.config.epochs)
+
+    # -- the time budget --------------------------------------------------------------------
+
+    def _out_of_time(self) -> bool:
+        return self.budget is not None and self.steps_this_run > 0 and self.budget.spent()
+
+    def _measure_closing(self) -> None:
+        """What closing the run costs on this machine: validating every validation image, timed
+        on a few of each set (twice with an average: it and the weights as trained validate), and
+        writing the checkpoints, timed by writing last.pt now (so a killed run leaves one too)."""
+        started = time.perf_counter()
+        self.save(LAST)
+        seconds = 2 * (time.perf_counter() - started)  # last.pt and best.pt
+        if self.context.is_main:
+            passes = 2 if self.average is not None else 1
+            for samples, check in ((self.splits.val, validate), (self.splits.val_strips, validate_strips)):
+                if samples:
+                    probe = samples[:CLOSING_PROBE_IMAGES]
+                    started = time.perf_counter()
+                    check(self.scored_model, probe, self.device, self.config.batch_size)
+                    seconds += passes * (time.perf_counter() - started) * len(samples) / len(probe)
+        self.budget.closing_s = seconds
+        self.log(f"time budget: {max(self.budget.left(), 0.0) / 60:.1f} min left after loading; closing "
+                 f"(validation and checkpoints) estimated at {seconds:.1f} s")
+
+    def _budget_spent(self, stopped_mid_epoch: bool) -> str:
+        """End a budgeted run: mid-epoch, validate and write where training stopped (the epoch stays
+        open for a resume); at an epoch's end, its own validation and checkpoints already stand."""
+        if stopped_mid_epoch:
+            fraction = self.step / max(self._epoch_steps, 1)
+            row = self._epoch_row(round(self.epoch + fraction, 3), self.sums.get("seconds", 0.0))
+            improved = self._score(row)
+            self.history.append(row)
+            self._write(improved, final=True)
+        else:
+            self.plot()
+        where = f"epoch {self.epoch + 1}, step {self.step}" if stopped_mid_epoch else f"after epoch {self.epoch}"
+        best = f"best score {self.best_score:.3f} in {self.out_dir / BEST}" if self.best_score >= 0 else "no validation"
+        self.log(f"time budget spent ({where}, {self.steps_this_run} steps this run, "
+                 f"{self.budget.left():+.0f} s to the deadline): {best}; wrote {self.out_dir / LAST} and "
+                 f"{self.out_dir / 'log.csv'}; continue with {self.continue_hint or f'--resume {self.out_dir / LAST}'}")
+        return "budget"
 
     def _validate(self, model: LaBCLNet) -> dict[str, Any]:
         metrics: dict[str, Any] = {}

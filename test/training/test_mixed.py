@@ -423,6 +423,25 @@ def test_a_mixed_run_trains_and_validates_both_kinds(make_config, synthetic_data
     assert trainer.global_step == 2
 
 
+def test_a_source_reads_its_first_folder_that_exists_and_a_missing_optional_one_is_left_out(
+        make_config, synthetic_data: Path, strips: Path, tmp_path: Path) -> None:
+    config = mixed_config(make_config, synthetic_data, strips)
+    pack, missing = tmp_path / "psdet_pack", tmp_path / "data_synth"
+    config.data = [dataclasses.replace(config.data[0], path=str(missing), optional=True),
+                   dataclasses.replace(config.data[1], path=str(pack), fallback_paths=[str(strips)])]
+    logged: list[str] = []
+    trainer = Trainer(config, None, tmp_path / "run", progress=False, log=logged.append)
+    assert trainer.splits.source_paths == [str(strips)] and len(trainer.splits.sources) == 1
+    assert f"data: left out the optional source {missing} (no such folder)" in logged
+    assert trainer.data_description == f"{strips} (psdet, weight 3)"
+    assert trainer.sampler.weights.tolist() == [1.0]  # the strips take every draw
+    shutil.copytree(strips, pack)  # where the pack exists, it is read first
+    assert Trainer(config, None, tmp_path / "run2", progress=False, log=quiet).splits.source_paths == [str(pack)]
+    config.data[0] = dataclasses.replace(config.data[0], optional=False)
+    with pytest.raises(FileNotFoundError, match="no folder of the source"):
+        Trainer(config, None, tmp_path / "run3", progress=False, log=quiet)
+
+
 def test_skipped_strips_are_summarised_in_the_log_and_listed_in_the_run_folder(make_config, synthetic_data: Path,
                                                                               strips: Path, tmp_path: Path) -> None:
     """A drive's unlabelled strips make one log line, not one per file; skipped.txt names each."""
