@@ -54,8 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     drive = parser.add_argument_group("a drive (--sequence)")
     drive.add_argument("--frames", type=int, help="number of images")
-    drive.add_argument("--rate", type=float, default=10.0, help="images per second (default 10)")
-    drive.add_argument("--odom-rate", type=float, default=50.0, help="odometry messages per second (default 50)")
+    drive.add_argument("--rate", type=float, default=10.0, metavar="HZ", help="images per second (default 10)")
+    drive.add_argument("--odom-rate", type=float, default=50.0, metavar="HZ",
+                       help="odometry messages per second (default 50)")
     drive.add_argument("--odom-noise", type=float, default=0.0, metavar="F",
                        help="odometry error as a share of the distance travelled, e.g. 0.02 (default 0)")
     drive.add_argument("--speed", type=float, default=3.0, metavar="M_S", help="mean speed in m/s (default 3)")

@@ -158,6 +158,7 @@ def test_the_cli_writes_a_drive_and_refuses_to_overwrite_it(tmp_path: Path, caps
     (["--frames", "2", "--rate", "0"], "frame rate"),
     (["--frames", "2", "--odom-rate", "-5"], "odometry rate"),
     (["--frames", "2", "--speed", "0"], "speed"),
+    (["--frames", "5000", "--speed", "20"], "drive fewer frames"),  # a world too large for one canvas
 ])
 def test_bad_drive_arguments_exit_2_with_one_message(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                                      extra: list[str], message: str) -> None:

@@ -68,7 +68,7 @@ TURNS = ("auto", "none", "left", "right")
 # A turn (auto) only on drives of this length range (m): room for two aisles, a modest canvas.
 AUTO_TURN_DISTANCE_M = (50.0, 200.0)
 AUTO_TURN_SHARE = 0.35
-# Largest world canvas (pixels): about 700 m of straight drive.
+# Largest world canvas (pixels): about 750 m of straight drive (a turn's world is wider).
 MAX_CANVAS_PIXELS = 45_000_000
 # The slots keep this far (m) from the car's path, and junctions of different rows this far apart.
 PATH_CLEARANCE_M = 1.1
@@ -208,8 +208,8 @@ class WorldRow:
     entrance: np.ndarray  # (2,) unit vector a -> b; the slots lie to its left
     depth: float  # separator length, m
     extension: tuple[float, float]  # entrance line beyond the first and last junction, m (0: an L)
-    first_junction: int = 0  # world ID of xy[0]; the row's junction IDs follow on
-    first_slot: int = 0  # world ID of the slot (xy[0], xy[1])
+    first_junction: int = 0  # world ID of xy[0], the row's junction IDs follow on (set by World)
+    first_slot: int = 0  # world ID of the slot (xy[0], xy[1]), and so on (set by World)
 
 
 @dataclass
@@ -234,9 +234,13 @@ class World:
     slot_angle: np.ndarray = field(init=False)  # (S,) degrees between the entrance and a's separator
 
     def __post_init__(self) -> None:
+        """World IDs in row order, and the per-junction and per-slot tables the labels use."""
         xy, direction, shape, slots, angles = [], [], [], [], []
+        junction_count = slot_count = 0
         for row in self.rows:
             k = len(row.xy)
+            row.first_junction, row.first_slot = junction_count, slot_count
+            junction_count, slot_count = junction_count + k, slot_count + k - 1
             ids = row.first_junction + np.arange(k)
             is_l = np.array([row.extension[0] == 0] + [False] * (k - 2) + [row.extension[1] == 0])
             # PS2.0: a T and an L at a point along the separator, an L at b back along the entrance.
@@ -278,7 +282,7 @@ def _rotate(v: np.ndarray, angle: float) -> np.ndarray:
 
 @dataclass
 class _Block:
-    """A candidate block of slots before pruning; `gaps` in metres along the entrance."""
+    """A candidate block of slots before pruning (fields as in WorldRow)."""
 
     kind: int
     xy: np.ndarray
@@ -363,13 +367,15 @@ def _prune(blocks: list[_Block], path: np.ndarray, accepted: list[np.ndarray], a
     rows = []
     for block in blocks:
         quads = _quads(block.xy, block.separator, block.depth)
-        keep = _distance_to_quads(path, quads) > PATH_CLEARANCE_M
+        low, high = quads.min(axis=(0, 1)) - PATH_CLEARANCE_M, quads.max(axis=(0, 1)) + PATH_CLEARANCE_M
+        nearby = path[np.all((path >= low) & (path <= high), axis=1)]  # the rest is farther anyway
+        keep = _distance_to_quads(nearby, quads) > PATH_CLEARANCE_M
         if accepted:
             others = np.concatenate(accepted)
             keep &= _distance_to_quads(_sample_points(others), quads) > 0.2
             keep &= np.array([_distance_to_quads(_sample_points(q[None]), others).min() > 0.2 for q in quads])
-            near = np.linalg.norm(block.xy[:, None] - np.concatenate(accepted_xy)[None], axis=-1).min(axis=1)
-            keep &= (near[:-1] > JUNCTION_CLEARANCE_M) & (near[1:] > JUNCTION_CLEARANCE_M)
+            closest = np.linalg.norm(block.xy[:, None] - np.concatenate(accepted_xy)[None], axis=-1).min(axis=1)
+            keep &= (closest[:-1] > JUNCTION_CLEARANCE_M) & (closest[1:] > JUNCTION_CLEARANCE_M)
         cut = np.flatnonzero(np.diff(np.concatenate([[0], keep.astype(np.int8), [0]])))
         for first, stop in zip(cut[0::2], cut[1::2]):  # slots first .. stop - 1 are kept
             extension = (block.extension[0] if first == 0 else 0.0,
@@ -622,6 +628,11 @@ def make_world(trajectory: Trajectory, end_time: float, rng: np.random.Generator
     end_sigma = float(trajectory.arc_length(end_time))
     times = np.linspace(0.0, end_time, max(2, int(end_sigma / 0.25)))
     path = trajectory.poses(times)[:, :2]
+    low, high = path.min(axis=0) - VIEW_REACH_M, path.max(axis=0) + VIEW_REACH_M
+    width, height = (int(np.ceil(v)) for v in (high - low) * PX_PER_METRE)
+    if width * height > MAX_CANVAS_PIXELS:
+        raise ValueError(f"the drive needs a world of {width} x {height} px, more than {MAX_CANVAS_PIXELS:,}; "
+                         "drive fewer frames or more slowly")
     weights = ROW_STYLES[int(rng.choice(len(ROW_STYLES), p=[s[0] for s in ROW_STYLES]))][1]
     rows: list[WorldRow] = []
     legs = _legs(trajectory, end_sigma)
@@ -632,16 +643,6 @@ def make_world(trajectory: Trajectory, end_time: float, rng: np.random.Generator
         accepted += [_quads(r.xy, r.separator, r.depth) for r in leg_rows]
         accepted_xy += [r.xy for r in leg_rows]
         rows += leg_rows
-    junction, slot = 0, 0
-    for row in rows:
-        row.first_junction, row.first_slot = junction, slot
-        junction += len(row.xy)
-        slot += len(row.xy) - 1
-    low, high = path.min(axis=0) - VIEW_REACH_M, path.max(axis=0) + VIEW_REACH_M
-    width, height = (int(np.ceil(v)) for v in (high - low) * PX_PER_METRE)
-    if width * height > MAX_CANVAS_PIXELS:
-        raise ValueError(f"the drive needs a world of {width} x {height} px, more than {MAX_CANVAS_PIXELS:,}; "
-                         "drive fewer frames or more slowly")
     sun_angle = rng.uniform(0, 2 * np.pi)
     world = World(rows, _parked_cars(rows, rng), np.zeros((0, 0, 3), np.uint8), np.array([low[0], high[1]]),
                   np.array([np.cos(sun_angle), np.sin(sun_angle)]))
