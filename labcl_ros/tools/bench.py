@@ -156,18 +156,20 @@ def format_report(report: dict[str, Any]) -> str:
 
 
 def format_image_motion(report: dict[str, Any]) -> str:
-    machine, scatter = report["machine"], report["label_scatter"]
+    machine, labels = report["machine"], report["labels"]
     drives = ", ".join(f"{d['name']} ({d['strips']})" for d in report["drives"])
+    scatter = "-" if labels["median_residual_px"] is None else f"{labels['median_residual_px']:.2f}"
     lines = [
         f"{PROG} --image-motion (default method: {report['default_method']})",
         f"machine   {machine['cpu']}, OpenCV {machine['opencv']} on {machine['opencv_threads']} thread",
         f"drives    {drives} strips" + (f"; {len(report['skipped'])} files skipped" if report["skipped"] else ""),
-        f"labels    {scatter['pairs']} continuous pairs; matched labels lie {scatter['median_residual_px']:.2f} px "
+        f"labels    pairs {labels['continuous']} continuous, {labels['cut']} cuts, {labels['ambiguous']} ambiguous, "
+        f"{labels['disputed']} disputed, {labels['unlabelled']} unlabelled; matched labels lie {scatter} px "
         "(median) from the labels' own fit, the floor of the errors",
         "",
-        f"{'method':7s} {'drive':40s} {'cont.':>5s} {'cuts':>4s} {'amb.':>4s} {'<=3px':>6s} {'<=5px':>6s} "
-        f"{'median':>7s} {'cuts':>5s} {'cont.':>6s} {'ms':>5s} {'ms':>6s}",
-        f"{'':7s} {'':40s} {'':5s} {'':4s} {'':4s} {'':6s} {'':6s} {'px':>7s} {'flag':>5s} {'flag':>6s} "
+        f"{'method':7s} {'drive':40s} {'cont.':>5s} {'<=3px':>6s} {'<=5px':>6s} {'median':>7s} {'cont.':>6s} "
+        f"{'cuts':>4s} {'cuts':>5s} {'jumps':>5s} {'jumps':>5s} {'ms':>5s} {'ms':>6s}",
+        f"{'':7s} {'':40s} {'':5s} {'':6s} {'':6s} {'px':>7s} {'flag':>6s} {'':4s} {'flag':>5s} {'':5s} {'flag':>5s} "
         f"{'strip':>5s} {'600px':>6s}",
     ]
 
@@ -177,13 +179,16 @@ def format_image_motion(report: dict[str, Any]) -> str:
     for method, row in report["methods"].items():
         for name, figures in [("all", row), *row["drives"].items()]:
             lines.append(
-                f"{method:7s} {name:40s} {figures['continuous']:5d} {figures['cuts']:4d} {figures['ambiguous']:4d} "
-                f"{cell(figures['within_3px'], '.3f', 6)} {cell(figures['within_5px'], '.3f', 6)} "
-                f"{cell(figures['median_error_px'], '.2f', 7)} {cell(figures['cuts_refused'], '.2f', 5)} "
-                f"{cell(figures['continuous_refused'], '.3f', 6)} {cell(figures['ms_per_frame'], '.2f', 5)} "
+                f"{method:7s} {name:40s} {figures['continuous']:5d} {cell(figures['within_3px'], '.3f', 6)} "
+                f"{cell(figures['within_5px'], '.3f', 6)} {cell(figures['median_error_px'], '.2f', 7)} "
+                f"{cell(figures['continuous_refused'], '.3f', 6)} {figures['cuts']:4d} "
+                f"{cell(figures['cuts_refused'], '.2f', 5)} {figures['jumps']:5d} "
+                f"{cell(figures['jumps_refused'], '.2f', 5)} {cell(figures['ms_per_frame'], '.2f', 5)} "
                 + (f"{row['ms_per_600px_frame']:6.2f}" if name == "all" else ""))
-    lines += ["", "<=3px, <=5px and median: continuous pairs (a refused pair counts as beyond any bound); cuts flag: "
-                  "share of cuts refused; cont. flag: share of continuous pairs refused; ms: median update() time"]
+    lines += ["", "<=3px, <=5px, median: over the continuous pairs, a refused one counting as beyond any bound; "
+                  "flag: the share refused of the continuous pairs, of the cuts the labels show, and of jumps "
+                  "to another drive (a strip of one drive, then one of another); ms: median update() time on a "
+                  "strip and on a 600 x 600 view"]
     return "\n".join(lines)
 
 

@@ -44,7 +44,11 @@ MIN_WORKING_SIDE = 16
 # smear the black edge into the ground.
 MASK_MARGIN = 1
 MIN_POINT_MATCHES = 6  # klt and orb: fewer inlier correspondences than this is no estimate
-RANSAC_THRESHOLD = 1.5  # working-image pixels
+RANSAC_THRESHOLD = 1.0  # working-image pixels
+KLT_CORNERS = 100
+KLT_WINDOW = 15
+KLT_LEVELS = 3
+KLT_ROUND_TRIP = 1.0  # working-image pixels a corner tracked there and back may miss home by
 ECC_ITERATIONS = 40
 ECC_EPSILON = 1e-4
 ECC_BLUR = 3  # Gaussian kernel ECC smooths images and masks with
@@ -356,8 +360,20 @@ def _ecc(prev: _Crop, curr: _Crop, guess: np.ndarray | None) -> np.ndarray | Non
     return warp if score >= 0 else best
 
 
+def fit_rigid(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The rotation + translation taking (N, 2) `source` onto `target` in the least-squares
+    sense (2-D Kabsch), as a 2 x 3 matrix; N >= 2."""
+    source, target = np.asarray(source, np.float64), np.asarray(target, np.float64)
+    mean_s, mean_t = source.mean(axis=0), target.mean(axis=0)
+    a, b = source - mean_s, target - mean_t
+    angle = math.atan2(float((a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum()), float((a * b).sum()))
+    rotation = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+    return np.hstack([rotation, (mean_t - rotation @ mean_s)[:, None]])
+
+
 def _rigid_fit(curr_points: np.ndarray, prev_points: np.ndarray) -> np.ndarray | None:
-    """RANSAC rotation + translation taking `curr_points` onto `prev_points`."""
+    """RANSAC rotation + translation taking `curr_points` onto `prev_points`: OpenCV's 4-degree
+    RANSAC finds the inliers, a scale-free least-squares fit on them the motion."""
     if len(curr_points) < MIN_POINT_MATCHES:
         return None
     warp, inliers = cv2.estimateAffinePartial2D(curr_points, prev_points, method=cv2.RANSAC,
@@ -365,23 +381,29 @@ def _rigid_fit(curr_points: np.ndarray, prev_points: np.ndarray) -> np.ndarray |
     if warp is None or int(inliers.sum()) < MIN_POINT_MATCHES:
         return None
     keep = inliers.ravel().astype(bool)
-    rigid = _rigid(warp)
-    # Refit the translation for the scale-free rotation on the inliers.
-    rigid[:, 2] = (prev_points[keep] - curr_points[keep] @ rigid[:, :2].T).mean(axis=0)
-    return rigid
+    return fit_rigid(curr_points[keep], prev_points[keep])
 
 
 def _klt(prev: _Crop, curr: _Crop, guess: np.ndarray | None) -> np.ndarray | None:
     image_prev, image_curr = (np.clip(c.grey, 0, 255).astype(np.uint8) for c in (prev, curr))
-    corners = cv2.goodFeaturesToTrack(image_curr, 200, 0.01, 3, mask=curr.valid.astype(np.uint8))
+    corners = cv2.goodFeaturesToTrack(image_curr, KLT_CORNERS, 0.01, 3, mask=curr.valid.astype(np.uint8))
     if corners is None:
         return None
     corners = corners.reshape(-1, 2).astype(np.float32)
     start = corners if guess is None else (corners @ guess[:, :2].T + guess[:, 2]).astype(np.float32)
-    tracked, status, _ = cv2.calcOpticalFlowPyrLK(image_curr, image_prev, corners, start.copy(), winSize=(15, 15),
-                                                  maxLevel=3, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-    found = status.ravel().astype(bool)
-    return _rigid_fit(corners[found], tracked[found])
+    flow = {"winSize": (KLT_WINDOW, KLT_WINDOW), "maxLevel": KLT_LEVELS}
+    tracked, found, _ = cv2.calcOpticalFlowPyrLK(image_curr, image_prev, corners, start.copy(),
+                                                 flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **flow)
+    # Tracked back, a corner must come home: repetitive paint and parallax make LK settle on
+    # a look-alike, and the way back then ends elsewhere.
+    back, found_back, _ = cv2.calcOpticalFlowPyrLK(image_prev, image_curr, tracked, corners.copy(),
+                                                   flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **flow)
+    height, width = prev.valid.shape
+    u = np.clip(np.round(tracked[:, 0]).astype(np.int64), 0, width - 1)
+    v = np.clip(np.round(tracked[:, 1]).astype(np.int64), 0, height - 1)
+    keep = (found.ravel().astype(bool) & found_back.ravel().astype(bool) & prev.valid[v, u]
+            & (np.linalg.norm(back - corners, axis=1) <= KLT_ROUND_TRIP))
+    return _rigid_fit(corners[keep], tracked[keep])
 
 
 _ORB = cv2.ORB_create(nfeatures=400, edgeThreshold=8, patchSize=15, fastThreshold=10)

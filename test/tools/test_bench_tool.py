@@ -114,13 +114,13 @@ def test_bench_train_names_a_missing_config(tmp_path, capsys):
     assert "training config not found" in capsys.readouterr().err
 
 
-def _write_strip_drive(root, shifts):
-    """A PSDet drive of 192 x 600 strips of one textured ground moving down the strip by `shifts`
-    (px per frame), with the junctions in view labelled as LabelMe XML in `<drive>_xml`."""
-    rng = np.random.default_rng(0)
+def _write_strip_drive(root, shifts, name="synthetic_L", seed=0):
+    """A PSDet drive `Open/<name>` of 192 x 600 strips of one textured ground moving down the strip
+    by `shifts` (px per frame), with the junctions in view labelled as LabelMe XML in `<name>_xml`."""
+    rng = np.random.default_rng(seed)
     ground = cv2.GaussianBlur(rng.uniform(0, 255, (1000, 192)).astype(np.float32), (0, 0), 2.5)
     ground = cv2.normalize(ground, None, 50, 200, cv2.NORM_MINMAX).astype(np.uint8)
-    images, labels = root / "Open" / "synthetic_L", root / "Open" / "synthetic_L_xml"
+    images, labels = root / "Open" / name, root / "Open" / f"{name}_xml"
     images.mkdir(parents=True)
     labels.mkdir()
     top = 300
@@ -137,19 +137,23 @@ def _write_strip_drive(root, shifts):
 
 def test_bench_image_motion_compares_every_method_on_a_drive(tmp_path, capsys):
     _write_strip_drive(tmp_path / "psdet", [12, 15, 18, 20, 22])
+    _write_strip_drive(tmp_path / "psdet", [10] * 5, name="elsewhere_L", seed=1)
     out = tmp_path / "motion.json"
     assert bench.main(["--image-motion", "--psdet", str(tmp_path / "psdet"), "--drives", "Open/synthetic_L",
-                       "--max-pairs", "4", "--json", str(out)]) == 0
+                       "Open/elsewhere_L", "--max-pairs", "4", "--json", str(out)]) == 0
     report = json.loads(out.read_text())
-    assert report["drives"] == [{"name": "Open/synthetic_L", "strips": 5}]
+    assert report["drives"] == [{"name": "Open/synthetic_L", "strips": 5}, {"name": "Open/elsewhere_L", "strips": 5}]
     assert set(report["methods"]) == {"klt", "ecc", "orb", "phase"} and report["default_method"] == "klt"
     assert report["machine"]["opencv_threads"] == 1 and report["command"].startswith("labcl_bench --image-motion")
+    assert report["labels"]["continuous"] == 8
     for row in report["methods"].values():
-        assert row["pairs"] == 4 and row["continuous"] == 4 and row["cuts"] == 0
+        assert row["pairs"] == 8 and row["continuous"] == 8 and row["cuts"] == 0
+        assert row["jumps"] == 2 and row["drives"]["Open/synthetic_L"]["continuous"] == 4
         assert row["ms_per_frame"] > 0 and row["ms_per_600px_frame"] > 0
     # Pure translation of one ground: the default method finds it to the label's pixel.
     klt = report["methods"]["klt"]
     assert klt["within_3px"] == 1.0 and klt["continuous_refused"] == 0.0 and klt["median_error_px"] < 1.0
+    assert klt["jumps_refused"] == 1.0  # a strip of one ground, then one of another
     printed = capsys.readouterr().out
     assert "--image-motion" in printed and "Open/synthetic_L" in printed
 

@@ -11,15 +11,19 @@ import numpy as np
 import pytest
 
 from labcl_ros.config import ConfigError
-from labcl_ros.harness.image_motion import drive_label_motions, load_drives, motion_error
+from labcl_ros.harness.image_motion import consensus, label_motion, load_drives, motion_error
 from labcl_ros.tracking.image_motion import METHODS, ImageMotionConfig, ImageMotionEstimator
 
 SIZE = 600
 EGO = (slice(220, 380), slice(250, 350))  # the ego car's black area in the middle of the view
 SHARED_PSDET = Path(__file__).resolve().parents[2].parent / "shared" / "psdet"
-# Measured by `labcl_bench --image-motion` on this drive: 0.99 of its pairs within 5 px.
+# Measured by `labcl_bench --image-motion` on this drive: median error 1.7 px, 0.975 of its
+# pairs within 5 px; its first 80 pairs, which hold the hardest stretch (the car starts
+# moving), gave 1.65 px and 0.925.
 REAL_DRIVE = "Rectangular/parking_key_point1116_yq_L"
+REAL_MEDIAN_PX = 2.5
 REAL_TOLERANCE_PX = 5.0
+REAL_SHARE = 0.85
 
 
 def ground(seed: int = 0, size: int = SIZE) -> np.ndarray:
@@ -230,14 +234,20 @@ def test_the_ego_box_masks_a_car_drawn_in_colour():
 def test_real_consecutive_strips_agree_with_the_labels():
     if not SHARED_PSDET.is_dir():
         pytest.skip(f"the shared PSDet copy is not at {SHARED_PSDET}")
-    (drive,), _ = load_drives(SHARED_PSDET, [REAL_DRIVE], max_pairs=12)
-    references = drive_label_motions(drive.points)
+    (drive,), _ = load_drives(SHARED_PSDET, [REAL_DRIVE], max_pairs=80)
     estimator = ImageMotionEstimator()
     estimator.update(drive.strips[0])
     errors = []
-    for strip, reference in zip(drive.strips[1:], references, strict=True):
-        motion = estimator.update(strip)
+    for k in range(1, len(drive.strips)):
+        motion = estimator.update(drive.strips[k])
+        assert motion.ok, motion.reason
+        # The labels fix the motion up to a slot spacing; the estimate picks which (as the
+        # benchmark's consensus does) and must then agree with the labels' fit.
+        said = consensus([motion, motion], drive.points[k])
+        reference = label_motion(drive.points[k - 1], drive.points[k], said)
+        assert reference.kind in ("continuous", "unlabelled")
         if reference.kind == "continuous":
-            assert motion.ok, motion.reason
             errors.append(motion_error(motion.matrix, reference))
-    assert len(errors) >= 8 and max(errors) <= REAL_TOLERANCE_PX
+    errors = np.array(errors)
+    assert len(errors) >= 70
+    assert np.median(errors) <= REAL_MEDIAN_PX and (errors <= REAL_TOLERANCE_PX).mean() >= REAL_SHARE
