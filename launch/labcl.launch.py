@@ -3,6 +3,8 @@ profile (so its debug image reaches best-effort subscribers in other processes).
 
   ros2 launch labcl_ros labcl.launch.py image:=/camera/avm/image_raw
   ros2 launch labcl_ros labcl.launch.py image:=/camera/avm/image_raw params_file:=/path/to/my_labcl.yaml
+
+`executable:=labcl_lifecycle_node` starts the managed node instead (labcl_lifecycle.launch.py).
 """
 
 from pathlib import Path
@@ -26,9 +28,11 @@ def generate_launch_description() -> LaunchDescription:
                               description="labcl_node parameters (ROS params file)"),
         DeclareLaunchArgument("fastdds_profile", default_value=str(config / "fastdds_large_shm.xml"),
                               description="Fast DDS XML profile for the node's process"),
+        DeclareLaunchArgument("executable", default_value="labcl_node",
+                              description="labcl_node, or labcl_lifecycle_node for a lifecycle manager"),
         Node(
             package="labcl_ros",
-            executable="labcl_node",
+            executable=LaunchConfiguration("executable"),
             name="labcl_node",
             parameters=[LaunchConfiguration("params_file")],
             remappings=[("image", LaunchConfiguration("image"))],

@@ -2,8 +2,9 @@
 PyPI, so this file has never been started in this repository's tests; the node it starts has
 (test/ros/test_lifecycle_node.py drives it through the same lifecycle services the manager calls).
 
-labcl_lifecycle_node under Nav2's lifecycle manager: with autostart the manager configures and
-activates it at start; `manage_nodes` pauses (deactivates) and resumes it, see docs/lifecycle.md.
+labcl_lifecycle_node (through labcl.launch.py, with its arguments) under Nav2's lifecycle manager:
+with autostart the manager configures and activates it at start; its `manage_nodes` service
+pauses (deactivates) and resumes it, see docs/lifecycle.md.
 
   ros2 launch labcl_ros labcl_lifecycle.launch.py image:=/camera/avm/image_raw
   ros2 launch labcl_ros labcl_lifecycle.launch.py image:=/camera/avm/image_raw autostart:=false
@@ -12,7 +13,8 @@ activates it at start; `manage_nodes` pauses (deactivates) and resumes it, see d
 from pathlib import Path
 
 from ament_index_python.packages import get_package_share_directory
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, IncludeLaunchDescription
+from launch.launch_description_sources import PythonLaunchDescriptionSource
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
@@ -20,27 +22,13 @@ from launch import LaunchDescription
 
 
 def generate_launch_description() -> LaunchDescription:
-    config = Path(get_package_share_directory("labcl_ros")) / "config"
-    profile = LaunchConfiguration("fastdds_profile")
+    launch_dir = Path(get_package_share_directory("labcl_ros")) / "launch"
     return LaunchDescription([
-        DeclareLaunchArgument("image", default_value="/camera/image_raw",
-                              description="sensor_msgs/Image topic of the around-view camera"),
-        DeclareLaunchArgument("params_file", default_value=str(config / "labcl.yaml"),
-                              description="labcl_node parameters (ROS params file)"),
         DeclareLaunchArgument("autostart", default_value="true",
                               description="configure and activate the node at start"),
-        DeclareLaunchArgument("fastdds_profile", default_value=str(config / "fastdds_large_shm.xml"),
-                              description="Fast DDS XML profile for the node's process"),
-        Node(
-            package="labcl_ros",
-            executable="labcl_lifecycle_node",
-            name="labcl_node",
-            parameters=[LaunchConfiguration("params_file")],
-            remappings=[("image", LaunchConfiguration("image"))],
-            additional_env={"FASTRTPS_DEFAULT_PROFILES_FILE": profile, "FASTDDS_DEFAULT_PROFILES_FILE": profile},
-            output="screen",
-            emulate_tty=True,
-        ),
+        # image, params_file and fastdds_profile given to this file pass on to labcl.launch.py.
+        IncludeLaunchDescription(PythonLaunchDescriptionSource(str(launch_dir / "labcl.launch.py")),
+                                 launch_arguments={"executable": "labcl_lifecycle_node"}.items()),
         Node(
             package="nav2_lifecycle_manager",
             executable="lifecycle_manager",

@@ -4,14 +4,17 @@ spins in another thread (the calls wait for the answers)."""
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
+import importlib.util
+from pathlib import Path
 
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
 from rclpy.node import Node
 
-DEADLINE_S = 60.0  # only for failing instead of hanging on a busy machine
+_spec = importlib.util.spec_from_file_location("labcl_test_waiting", Path(__file__).with_name("waiting.py"))
+waiting = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(waiting)
+DEADLINE_S, wait_for = waiting.DEADLINE_S, waiting.wait_for
 
 TRANSITIONS = {
     "configure": Transition.TRANSITION_CONFIGURE,
@@ -22,14 +25,6 @@ TRANSITIONS = {
     "shutdown_from_inactive": Transition.TRANSITION_INACTIVE_SHUTDOWN,
     "shutdown_from_active": Transition.TRANSITION_ACTIVE_SHUTDOWN,
 }
-
-
-def wait_for(condition: Callable[[], bool], what: str, timeout: float = DEADLINE_S) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.01)
 
 
 class LifecycleClient:

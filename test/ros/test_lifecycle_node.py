@@ -155,14 +155,6 @@ def assert_same_points(got: PointCloud2, want: np.ndarray) -> None:
 
 
 @pytest.fixture(scope="module")
-def context() -> Iterator[Context]:
-    context = Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.shutdown(context=context)
-
-
-@pytest.fixture(scope="module")
 def stack(context: Context, tiny_checkpoint: Path) -> Iterator[Manager]:
     """The node the tests from here to the shutdown tests drive in turn, in this file's order."""
     manager = Manager(context, tiny_checkpoint)

@@ -14,7 +14,6 @@ import os
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -53,18 +52,14 @@ NODE_OVERRIDES = {"decode.score_threshold": 0.0, "publish_debug_image": True}
 _spec = importlib.util.spec_from_file_location("labcl_test_image_publisher", PUBLISHER_SCRIPT)
 camera = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(camera)
+_spec = importlib.util.spec_from_file_location("labcl_test_waiting", Path(__file__).with_name("waiting.py"))
+waiting = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(waiting)
+wait_for = waiting.wait_for
 
 
 def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
     return {kv.key: kv.value for kv in status.values}
-
-
-def wait_for(condition: Callable[[], bool], what: str, timeout: float = DEADLINE_S) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.01)
 
 
 class Harness:
@@ -139,14 +134,6 @@ class Harness:
         self._spinner.stop()
         self.node.destroy_node()
         self.listener.destroy_node()
-
-
-@pytest.fixture(scope="module")
-def context() -> Iterator[Context]:
-    context = Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.shutdown(context=context)
 
 
 @pytest.fixture

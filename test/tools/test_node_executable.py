@@ -32,6 +32,18 @@ lifecycle = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(lifecycle)
 
 
+def assert_clean_exit(process: subprocess.Popen, stop_signal: int) -> None:
+    """Send `stop_signal`; the process must exit with 0 and no traceback."""
+    process.send_signal(stop_signal)
+    try:
+        _, stderr = process.communicate(timeout=EXIT_WITHIN_S)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        raise AssertionError(f"{process.args[0]} did not exit within {EXIT_WITHIN_S} s of {stop_signal!r}") from None
+    assert process.returncode == 0, stderr
+    assert "Traceback" not in stderr
+
+
 def _frame(index: int) -> Image:
     image = np.random.default_rng(index).integers(0, 256, (96, 128, 3), dtype=np.uint8)
     step, data = encode_raw(image, "rgb8")
@@ -99,14 +111,7 @@ def test_installed_node_answers_and_stops_on_signal(colcon_install: Path, instal
     assert cloud.header.frame_id == "base_link" and cloud.width > 0  # every cell is a junction at 0.0
     assert np.isfinite(cloud_points(cloud)["x"]).all()
 
-    process.send_signal(stop_signal)
-    try:
-        _, stderr = process.communicate(timeout=EXIT_WITHIN_S)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        raise AssertionError(f"labcl_node did not exit within {EXIT_WITHIN_S} s of {stop_signal!r}") from None
-    assert process.returncode == 0, stderr
-    assert "Traceback" not in stderr
+    assert_clean_exit(process, stop_signal)
 
 
 def test_installed_node_refuses_a_missing_model(colcon_install: Path, installed_env: dict, ros2_run_command,
@@ -135,11 +140,4 @@ def test_installed_lifecycle_node_starts_unconfigured_and_stops_on_signal(colcon
         assert client.state() == "unconfigured"
         client.walk("configure", "activate")
         assert client.state() == "active"
-    process.send_signal(signal.SIGINT)
-    try:
-        _, stderr = process.communicate(timeout=EXIT_WITHIN_S)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        raise AssertionError(f"labcl_lifecycle_node did not exit within {EXIT_WITHIN_S} s of SIGINT") from None
-    assert process.returncode == 0, stderr
-    assert "Traceback" not in stderr
+    assert_clean_exit(process, signal.SIGINT)
