@@ -28,12 +28,13 @@ TRANSITIONS = {
 
 
 class LifecycleClient:
-    def __init__(self, node: Node, target: str = "/labcl_node") -> None:
+    def __init__(self, node: Node, target: str = "/labcl_node", start_timeout: float = DEADLINE_S) -> None:
+        """Waits up to `start_timeout` for the services (a process may still be starting)."""
         self._change = node.create_client(ChangeState, f"{target}/change_state")
         self._state = node.create_client(GetState, f"{target}/get_state")
         self._transitions = node.create_client(GetAvailableTransitions, f"{target}/get_available_transitions")
         for client in (self._change, self._state, self._transitions):
-            assert client.wait_for_service(timeout_sec=DEADLINE_S), f"no service {client.srv_name}"
+            assert client.wait_for_service(timeout_sec=start_timeout), f"no service {client.srv_name}"
 
     @staticmethod
     def _call(client, request):

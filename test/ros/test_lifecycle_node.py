@@ -54,6 +54,7 @@ wait_for = lifecycle.wait_for
 TEST_CONFIG = DetectorConfig(decode=DecodeConfig(score_threshold=0.0))
 NODE_PARAMETERS = {"device": "cpu", "decode.score_threshold": 0.0, "qos_reliability": "reliable"}
 EXIT_WITHIN_S = 60.0  # a node that ignores SIGINT would hang for ever; a busy machine takes seconds
+START_TIMEOUT_S = 180.0  # processes importing torch side by side on a busy machine
 # A namespace of this file's own: test_node.py looks nodes up by the name labcl_node in /, and a
 # node of a context shut down here can linger in the graph for a moment.
 NAMESPACE = "/lifecycle_test"
@@ -187,6 +188,7 @@ def test_outputs_only_while_active_and_no_image_callback_after_deactivate(stack:
     assert stack.node.detector is not None and stack.node.detector.model_path == tiny_checkpoint
     assert not stack.subscribed() and f"{NAMESPACE}/junctions" in stack.topics()  # loaded, outputs, no input
     assert stack.diagnostics_when("inactive", model=str(tiny_checkpoint))
+    stack.send(0, 50)  # taken in by nobody: never answered (see the end)
 
     stack.lifecycle.walk("activate")
     assert stack.lifecycle.state() == "active"
@@ -198,13 +200,13 @@ def test_outputs_only_while_active_and_no_image_callback_after_deactivate(stack:
 
     stack.lifecycle.walk("deactivate")
     assert stack.lifecycle.state() == "inactive" and not stack.subscribed()
-    received = stack.node.statistics.snapshot().received
-    assert received == 1
+    assert stack.node.statistics.snapshot().received == 1
     # Nobody subscribes now, so these reach no callback (a volatile reader that joins later never
     # gets them): the next activation's answer shows they were never taken in.
     for index in range(3):
         stack.send(index, 200 + index)
     stack.diagnostics_when("inactive", frames_received="1", frames_processed="1")
+    assert stack.lifecycle.available_transitions() == ["activate", "cleanup", "shutdown"]
 
     stack.lifecycle.walk("activate")
     wait_for(stack.subscribed, "the image subscription again")
@@ -299,7 +301,7 @@ def test_sigint_in_each_state_exits_0(tiny_checkpoint: Path, ros_node) -> None:
     try:
         with BackgroundSpin(executor):
             for state, process in processes.items():
-                client = lifecycle.LifecycleClient(node, f"/sigint_{state}/labcl_node")
+                client = lifecycle.LifecycleClient(node, f"/sigint_{state}/labcl_node", START_TIMEOUT_S)
                 process.check_alive()
                 client.walk(*walks[state])
                 assert client.state() == state
