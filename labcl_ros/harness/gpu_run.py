@@ -45,8 +45,9 @@ from labcl_ros.harness.stages import time_call
 from labcl_ros.model.checkpoint import load_checkpoint
 from labcl_ros.model.network import ModelConfig
 from labcl_ros.training.config import TrainConfig, load_train_config
+from labcl_ros.training.data import usable_cpus
 from labcl_ros.training.ship import ship_model
-from labcl_ros.training.trainer import LAST, Trainer, usable_cpus
+from labcl_ros.training.trainer import LAST, Trainer
 
 MAX_FILE_BYTES = 16 * 10**6  # what the device tool returns per file (16 MB)
 COPY_MARGIN_S = 20.0  # left after training for copying the files back

@@ -7,9 +7,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterator
+import os
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import cv2
 import numpy as np
@@ -39,6 +42,8 @@ from labcl_ros.model.network import ModelConfig
 from labcl_ros.structures import SHAPE_L, Junctions
 from labcl_ros.training.augment import labelled_cells, photometric, random_strip_view, random_view, view_affine
 from labcl_ros.training.config import DataSource, LossConfig, TrainConfig
+
+S = TypeVar("S", Sample, StripSample)
 
 
 @dataclass
@@ -110,16 +115,31 @@ def _cache(image_bgr: np.ndarray, side: int | None) -> np.ndarray:
     return np.ascontiguousarray(rgb)
 
 
-def _load(samples: list[Sample], side: int | None, keep_images: bool) -> tuple[list[LoadedSample], list[str]]:
-    """One image at a time, so only the (downscaled) cache is ever held, never every full image."""
-    items, skipped = [], []
-    for sample in samples:
-        loaded, bad = load_samples([sample])
-        skipped += bad
-        for s, image, truth in loaded:
-            cached = _cache(image, side) if keep_images else None
-            items.append(LoadedSample(s, cached, truth, (image.shape[1], image.shape[0])))
+def usable_cpus() -> int:
+    """The cores this process may run on (its affinity, where the system has one)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _load_in_threads(samples: Sequence[S], load_one: Callable[[S], tuple[list[LoadedSample], list[str]]]
+                     ) -> tuple[list[LoadedSample], list[str]]:
+    """`load_one` of every sample on the usable cores, in the samples' order: decoding, resizing and
+    the array work release the GIL. Each keeps only its (downscaled) cache, never the full image."""
+    items: list[LoadedSample] = []
+    skipped: list[str] = []
+    with ThreadPoolExecutor(max_workers=usable_cpus()) as pool:
+        for loaded, bad in pool.map(load_one, samples):
+            items += loaded
+            skipped += bad
     return items, skipped
+
+
+def _load(samples: list[Sample], side: int | None, keep_images: bool) -> tuple[list[LoadedSample], list[str]]:
+    def load_one(sample: Sample) -> tuple[list[LoadedSample], list[str]]:
+        loaded, bad = load_samples([sample])
+        return [LoadedSample(s, _cache(image, side) if keep_images else None, truth, (image.shape[1], image.shape[0]))
+                for s, image, truth in loaded], bad
+
+    return _load_in_threads(samples, load_one)
 
 
 def _load_strips(samples: list[StripSample], side: int, layout: str, pseudo_directions: bool = False
@@ -128,10 +148,9 @@ def _load_strips(samples: list[StripSample], side: int, layout: str, pseudo_dire
     same keeping only the covered columns (a third of the memory), which `canvas_image` puts back
     in place; "own_size", the strip alone, `side` rows tall. With `pseudo_directions` the
     junctions get the directions read from the paint (NaN where unsure)."""
-    items, skipped = [], []
-    for sample in samples:
+    def load_one(sample: StripSample) -> tuple[list[LoadedSample], list[str]]:
         loaded, bad = load_strips([sample])
-        skipped += bad
+        items = []
         for s, image, points in loaded:
             directions = paint_directions(image, points, side_normal(s.side)) if pseudo_directions else None
             if layout == "own_size":
@@ -150,7 +169,9 @@ def _load_strips(samples: list[StripSample], side: int, layout: str, pseudo_dire
                 stop = min(side, math.ceil((offset + STRIP_WIDTH) * side / CANVAS) + 1)
                 cached = np.ascontiguousarray(cached[:, band:stop])
             items.append(LoadedSample(s, cached, truth, (CANVAS, CANVAS), band))
-    return items, skipped
+        return items, bad
+
+    return _load_in_threads(samples, load_one)
 
 
 def canvas_image(item: LoadedSample, side: int) -> np.ndarray:

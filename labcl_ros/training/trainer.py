@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import random
 import signal
 import sys
@@ -49,6 +48,7 @@ from labcl_ros.training.data import (
     load_splits,
     strip_directions,
     strips_per_drive,
+    usable_cpus,
 )
 from labcl_ros.training.distributed import (
     DistContext,
@@ -114,11 +114,6 @@ def parameter_groups(model: torch.nn.Module, lr: float, factors: dict[str, float
         raise ConfigError(f"lr_factors: no parameter falls under {', '.join(map(repr, unused))}")
     return [{"params": params, "lr": lr * factors.get(prefix, 1.0), "lr_factor": factors.get(prefix, 1.0)}
             for prefix, params in by_factor.items() if params]
-
-
-def usable_cpus() -> int:
-    """The cores this process may run on (its affinity, where the system has one)."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def _step_generator(seed: int, epoch: int, step: int) -> torch.Generator:
