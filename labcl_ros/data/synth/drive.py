@@ -280,21 +280,9 @@ def _rotate(v: np.ndarray, angle: float) -> np.ndarray:
     return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
 
-@dataclass
-class _Block:
-    """A candidate block of slots before pruning (fields as in WorldRow)."""
-
-    kind: int
-    xy: np.ndarray
-    separator: np.ndarray
-    entrance: np.ndarray
-    depth: float
-    extension: tuple[float, float]
-
-
 def _leg_blocks(rng: np.random.Generator, origin: np.ndarray, along: np.ndarray, span: tuple[float, float],
-                weights: tuple[float, float, float]) -> list[_Block]:
-    """Blocks of slots on both sides of one straight aisle from `origin` along `along`."""
+                weights: tuple[float, float, float]) -> list[WorldRow]:
+    """Candidate blocks of slots on both sides of one straight aisle from `origin` along `along`."""
     blocks = []
     kinds = (SLOT_PERPENDICULAR, SLOT_PARALLEL, SLOT_SLANTED)
     for side in (1.0, -1.0):
@@ -305,9 +293,11 @@ def _leg_blocks(rng: np.random.Generator, origin: np.ndarray, along: np.ndarray,
         entrance = side * along  # the slots lie to the entrance's left (PS2.0's n points into them)
         s = span[0] + rng.uniform(0.0, 3.0)
         kind = int(rng.choice(kinds, p=np.asarray(weights)))
+        gap_before = np.inf
         while s < span[1]:
             if rng.random() < 0.1:  # a stretch without slots (a wall, an exit)
-                s += rng.uniform(5.0, 12.0)
+                stretch = rng.uniform(5.0, 12.0)
+                s, gap_before = s + stretch, gap_before + stretch
                 continue
             if rng.random() < 0.3:  # rows mostly keep their kind
                 kind = int(rng.choice(kinds, p=np.asarray(weights)))
@@ -323,10 +313,14 @@ def _leg_blocks(rng: np.random.Generator, origin: np.ndarray, along: np.ndarray,
             if kind == SLOT_SLANTED:
                 separator = _rotate(into, np.radians(rng.uniform(*SLANT_RANGE_DEG)) * rng.choice([-1.0, 1.0]))
             depth = SEPARATOR_LENGTH[kind] * rng.uniform(0.9, 1.05) * METRES_PER_PIXEL
-            # A block end is an L where its entrance line stops, a T where the line runs on.
-            extension = tuple(0.0 if rng.random() < 0.5 else float(rng.uniform(0.6, 2.5)) for _ in range(2))
-            blocks.append(_Block(kind, xy, np.repeat(separator[None], len(xy), axis=0), entrance, depth, extension))
-            s = t[-1] + rng.uniform(1.5, 5.0)
+            gap_after = rng.uniform(1.5, 5.0)
+            # A block end is an L where its entrance line stops, a T where the line runs on, but
+            # never into the next block's line (which would make that block's L a T).
+            back, ahead = (0.0 if rng.random() < 0.5 else min(rng.uniform(0.6, 2.5), gap / 2 - 0.3)
+                           for gap in (gap_before, gap_after))
+            extension = (float(back), float(ahead)) if side > 0 else (float(ahead), float(back))
+            blocks.append(WorldRow(kind, xy, np.repeat(separator[None], len(xy), axis=0), entrance, depth, extension))
+            s, gap_before = t[-1] + gap_after, gap_after
     return blocks
 
 
@@ -360,7 +354,7 @@ def _sample_points(quads: np.ndarray) -> np.ndarray:
     return (near + v[None, :, None] * (far - near)).reshape(-1, 2)
 
 
-def _prune(blocks: list[_Block], path: np.ndarray, accepted: list[np.ndarray], accepted_xy: list[np.ndarray]
+def _prune(blocks: list[WorldRow], path: np.ndarray, accepted: list[np.ndarray], accepted_xy: list[np.ndarray]
            ) -> list[WorldRow]:
     """Rows of the blocks' slots that keep clear of the path and of the slots accepted before
     (other aisles); a block split by the pruning ends in an L on each side of the cut."""

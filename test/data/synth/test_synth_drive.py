@@ -119,28 +119,33 @@ def test_world_ids_are_stable_and_never_reused(drive, frames) -> None:
 
 
 def test_labels_sit_on_the_painted_junctions(drive, frames) -> None:
-    """The paint at a labelled junction is brighter than the aisle 0.4 m in front of it."""
+    """In the frames as written, the colour at a labelled junction (white or yellow paint) stands
+    out from the aisle's 0.4 m in front of it."""
     world = drive.world
-    brighter = []
+    contrast = []
     for frame in frames:
-        grey = frame.image.astype(np.float64).mean(axis=2)
+        image = frame.image.astype(np.float64)
         for junction_id in frame.label["mark_ids"]:
             aisle = world.junction_xy[junction_id] - 0.4 * world.junction_direction[junction_id]
             if world.junction_shape[junction_id] == SHAPE_L:
                 continue  # an L at b points along its entrance line, not away from it
             points = world_to_view(np.stack([world.junction_xy[junction_id], aisle]), frame.pose)
             (u, v), (ua, va) = np.clip(np.round(points - 0.5).astype(int), 2, 597)
-            brighter.append(grey[v - 1:v + 2, u - 1:u + 2].mean() > grey[va - 1:va + 2, ua - 1:ua + 2].mean() + 5)
-    assert len(brighter) > 50 and np.mean(brighter) > 0.9
+            paint = image[v - 1:v + 2, u - 1:u + 2].mean((0, 1))
+            contrast.append(np.linalg.norm(paint - image[va - 1:va + 2, ua - 1:ua + 2].mean((0, 1))))
+    assert len(contrast) > 50 and np.mean(np.array(contrast) > 5.0) > 0.9
 
 
 def _profile_centre(grey: np.ndarray, points: np.ndarray, across: np.ndarray) -> np.ndarray:
     """Where the paint's brightness across a line peaks (px along `across`) at each of `points`."""
-    offsets = np.arange(-14.0, 14.5, 0.5)
+    offsets = np.arange(-16.0, 16.5, 0.5)
     samples = points[:, None] + offsets[None, :, None] * across[:, None]
     values = cv2.remap(grey, samples[..., 0].astype(np.float32) - 0.5, samples[..., 1].astype(np.float32) - 0.5,
-                       cv2.INTER_LINEAR)
-    paint = np.clip(values - np.percentile(values, 60, axis=1, keepdims=True), 0, None)
+                       cv2.INTER_LINEAR).astype(np.float64)
+    # The ground's own shading (a stain, a light pool) as a straight line through the outer samples.
+    outer = np.abs(offsets) >= 10.0
+    slope, level = np.polyfit(offsets[outer], values[:, outer].T, 1)
+    paint = np.clip(values - (slope[:, None] * offsets + level[:, None]), 0, None) * ~outer
     return (paint * offsets).sum(axis=1) / np.maximum(paint.sum(axis=1), 1e-9)
 
 
