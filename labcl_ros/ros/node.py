@@ -211,7 +211,7 @@ class SlotDetectionMixin:
             self._destroy_output_publisher(publisher)
         self._outputs.clear()
         on_cuda = self.detector is not None and self.detector.device.type == "cuda"
-        self.detector = None
+        self.detector, self._settings = None, None
         gc.collect()  # the model's tensors and ONNX Runtime session go with the last reference
         if on_cuda:
             torch.cuda.empty_cache()  # hand torch's cached GPU memory back to the driver
@@ -243,16 +243,16 @@ class SlotDetectionMixin:
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
-        settings = settings_from_values(self._parameter_values())
-        if self.detector is not None:
+        if self.detector is not None:  # unconfigured, the next configure reads them
+            settings = settings_from_values(self._parameter_values())
             self.detector.config = settings.detector
-        self._settings = settings  # one reference swap: a frame in flight sees old or new settings
+            self._settings = settings  # one reference swap: a frame in flight sees old or new settings
         changed = ", ".join(f"{p.name}={p.value}" for p in parameters)
         self.get_logger().info(f"parameters changed: {changed}")
 
     @property
     def settings(self) -> NodeSettings | None:
-        """The checked parameter values; None before the first configure."""
+        """The checked parameter values in use; None while unconfigured."""
         return self._settings
 
     # Subscription and QoS -----------------------------------------------------------------

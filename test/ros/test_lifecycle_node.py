@@ -174,7 +174,7 @@ def other_checkpoint(tiny_checkpoint: Path, tmp_path_factory: pytest.TempPathFac
 def test_it_starts_unconfigured_with_nothing_loaded(stack: Manager) -> None:
     assert stack.lifecycle.state() == "unconfigured"
     assert stack.lifecycle.available_transitions() == ["configure", "shutdown"]
-    assert stack.node.detector is None and stack.node.get_name() == "labcl_node"
+    assert stack.node.detector is None and stack.node.settings is None and stack.node.get_name() == "labcl_node"
     assert not stack.subscribed()
     assert stack.topics() == set()  # no image, no outputs
     values = stack.diagnostics_when("unconfigured")
@@ -224,12 +224,15 @@ def test_read_only_parameters_wait_for_cleanup_then_the_model_is_swapped(stack: 
     stack.lifecycle.walk("deactivate", "cleanup")
     assert stack.lifecycle.state() == "unconfigured" and stack.node.detector is None
     assert stack.topics() == set()  # outputs destroyed with the model
-    assert all(r.successful for r in stack.set(model_path=str(other_checkpoint), backend="torch"))
+    # A run-time parameter set meanwhile is read by the next configure, with the others.
+    assert all(r.successful for r in stack.set(model_path=str(other_checkpoint), backend="torch", frame_id="odom"))
 
     stack.lifecycle.walk("configure", "activate")
     assert stack.node.detector.model_path == other_checkpoint and stack.node.detector.backend.name == "torch"
+    assert stack.node.settings.model_path == str(other_checkpoint)
     wait_for(stack.subscribed, "the image subscription")
     cloud = stack.answer(2, 400)
+    assert cloud.header.frame_id == "odom"
     assert_same_points(cloud, expected_junctions(Detector(other_checkpoint, TEST_CONFIG, device="cpu"), 2, cloud))
     old = expected_junctions(Detector(tiny_checkpoint, TEST_CONFIG, device="cpu"), 2, cloud)
     new = cloud_points(cloud)
