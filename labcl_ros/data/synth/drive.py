@@ -603,7 +603,10 @@ def paint_world(world: World, rng: np.random.Generator, shape: tuple[int, int],
     light = _light(world, shape, rng, indoor, night, legs)
     light = 1.3 * np.tanh(light / 1.3)  # the cameras' auto exposure keeps the pools from burning out
     white_balance = (1.0 + rng.normal(0.0, 0.03, 3)).astype(np.float32)
-    image = albedo * (shade[..., None] if np.ndim(shade) else shade) * light * white_balance
+    image = albedo  # lit in place: the canvas is large
+    image *= shade[..., None] if np.ndim(shade) else shade
+    image *= light
+    image *= white_balance
     if not indoor and rng.random() < 0.15:  # rain: darker, glossier, puddles mirroring a grey sky
         image *= np.float32(rng.uniform(0.7, 0.9))
         puddles = np.clip((_fractal(rng, shape, (4, 10, 30)) - rng.uniform(0.2, 0.8)) * 2.0, 0, 1)[..., None]
@@ -614,7 +617,8 @@ def paint_world(world: World, rng: np.random.Generator, shape: tuple[int, int],
     level = float(image[::8, ::8].mean())
     if level < target:
         image *= np.float32(min(3.0, target / max(level, 1e-3)))
-    return np.clip(image * 255.0, 0, 255).astype(np.uint8), night
+    image *= np.float32(255.0)
+    return np.clip(image, 0, 255, out=image).astype(np.uint8), night
 
 
 def make_world(trajectory: Trajectory, end_time: float, rng: np.random.Generator) -> World:
