@@ -279,12 +279,15 @@ def summarise(results: Sequence[PairResult]) -> dict[str, Any]:
         "continuous_refused": sum(not r.ok for r in continuous) / len(continuous) if continuous else None,
         "ms_per_frame": float(np.median([r.seconds for r in in_drive]) * 1e3) if in_drive else None,
         "reasons": {},
+        "continuous_reasons": {},
     }
     for bound in ERROR_BOUNDS_PX:
         row[f"within_{bound:g}px"] = float((errors <= bound).mean()) if len(errors) else None
     for r in results:
         if r.reason:
             row["reasons"][r.reason] = row["reasons"].get(r.reason, 0) + 1
+            if r.kind == "continuous":
+                row["continuous_reasons"][r.reason] = row["continuous_reasons"].get(r.reason, 0) + 1
     return row
 
 
@@ -327,8 +330,9 @@ def timing_frames(image: np.ndarray, count: int = TIMING_FRAMES) -> list[np.ndar
     return frames
 
 
-def time_full_frames(config: ImageMotionConfig, frames: Sequence[np.ndarray]) -> float:
-    """Median ms of `update` over consecutive timing frames."""
+def time_full_frames(config: ImageMotionConfig, frames: Sequence[np.ndarray]) -> dict[str, float]:
+    """`update` over consecutive timing frames: median and fastest ms (on a shared machine the
+    fastest is the closest to what a quiet core gives)."""
     estimator = ImageMotionEstimator(config)
     estimator.update(frames[0])
     seconds = []
@@ -336,7 +340,7 @@ def time_full_frames(config: ImageMotionConfig, frames: Sequence[np.ndarray]) ->
         start = time.perf_counter()
         estimator.update(frame)
         seconds.append(time.perf_counter() - start)
-    return float(np.median(seconds) * 1e3)
+    return {"median_ms": float(np.median(seconds) * 1e3), "min_ms": float(np.min(seconds) * 1e3)}
 
 
 def run_image_motion_bench(root: Path, drives: Sequence[str] | None = None, max_pairs: int | None = None,
@@ -363,7 +367,8 @@ def run_image_motion_bench(root: Path, drives: Sequence[str] | None = None, max_
     for method in methods:
         by_drive = {name: results[method] for name, (results, _) in measured.items()}
         rows[method] = {**summarise([r for results in by_drive.values() for r in results] + jumps[method]),
-                        "ms_per_600px_frame": full_ms[method],
+                        "ms_per_600px_frame": full_ms[method]["median_ms"],
+                        "ms_per_600px_frame_min": full_ms[method]["min_ms"],
                         "drives": {name: summarise(results) for name, results in by_drive.items()}}
     return {
         "drives": [{"name": d.name, "strips": len(d.strips)} for d in loaded],

@@ -170,7 +170,7 @@ def format_image_motion(report: dict[str, Any]) -> str:
         f"{'method':7s} {'drive':40s} {'cont.':>5s} {'<=3px':>6s} {'<=5px':>6s} {'median':>7s} {'cont.':>6s} "
         f"{'cuts':>4s} {'cuts':>5s} {'jumps':>5s} {'jumps':>5s} {'ms':>5s} {'ms':>6s}",
         f"{'':7s} {'':40s} {'':5s} {'':6s} {'':6s} {'px':>7s} {'flag':>6s} {'':4s} {'flag':>5s} {'':5s} {'flag':>5s} "
-        f"{'strip':>5s} {'600px':>6s}",
+        f"{'strip':>5s} {'600px':>6s}  600px fastest; refusals of continuous pairs",
     ]
 
     def cell(value: float | None, spec: str, width: int) -> str:
@@ -184,7 +184,8 @@ def format_image_motion(report: dict[str, Any]) -> str:
                 f"{cell(figures['continuous_refused'], '.3f', 6)} {figures['cuts']:4d} "
                 f"{cell(figures['cuts_refused'], '.2f', 5)} {figures['jumps']:5d} "
                 f"{cell(figures['jumps_refused'], '.2f', 5)} {cell(figures['ms_per_frame'], '.2f', 5)} "
-                + (f"{row['ms_per_600px_frame']:6.2f}" if name == "all" else ""))
+                + (f"{row['ms_per_600px_frame']:6.2f}  {row['ms_per_600px_frame_min']:.2f}; " if name == "all" else "")
+                + ", ".join(f"{reason} {count}" for reason, count in sorted(figures["continuous_reasons"].items())))
     lines += ["", "<=3px, <=5px, median: over the continuous pairs, a refused one counting as beyond any bound; "
                   "flag: the share refused of the continuous pairs, of the cuts the labels show, and of jumps "
                   "to another drive (a strip of one drive, then one of another); ms: median update() time on a "
@@ -231,7 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="replay batch sizes to try, comma-separated (default 1,2,4,8)")
     parser.add_argument("--encoding", choices=SUPPORTED_ENCODINGS, default="bgr8",
                         help="sensor_msgs/Image encoding the frames arrive in (default bgr8)")
-    parser.add_argument("--image", help="BGR image file to detect on (default: a synthetic 600 x 600 scene)")
+    parser.add_argument("--image", help="BGR image file to detect on, or with --image-motion the view the 600 x 600 "
+                                        "timing moves (default: a synthetic 600 x 600 scene)")
     parser.add_argument("--ablation", action="store_true", help="time each torch backend option and onnxruntime")
     parser.add_argument("--node", action="store_true",
                         help="also measure end to end through the real labcl_node process over DDS on this host")

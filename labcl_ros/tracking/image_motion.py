@@ -44,7 +44,8 @@ MIN_WORKING_SIDE = 16
 # smear the black edge into the ground.
 MASK_MARGIN = 1
 MIN_POINT_MATCHES = 6  # klt and orb: fewer inlier correspondences than this is no estimate
-RANSAC_THRESHOLD = 1.0  # working-image pixels
+RANSAC_THRESHOLD = 1.5  # working-image pixels
+RANSAC_SAMPLES = 100  # two-correspondence samples: with 70 % of the matches wrong, 9 are right on average
 KLT_CORNERS = 100
 KLT_WINDOW = 15
 KLT_LEVELS = 3
@@ -372,15 +373,28 @@ def fit_rigid(source: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 
 def _rigid_fit(curr_points: np.ndarray, prev_points: np.ndarray) -> np.ndarray | None:
-    """RANSAC rotation + translation taking `curr_points` onto `prev_points`: OpenCV's 4-degree
-    RANSAC finds the inliers, a scale-free least-squares fit on them the motion."""
-    if len(curr_points) < MIN_POINT_MATCHES:
+    """RANSAC rotation + translation taking `curr_points` onto `prev_points`, then a least-squares
+    fit on the inliers. OpenCV's estimateAffinePartial2D would fit a scale too; this samples
+    rigid motions from two correspondences each, all at once, with a fixed seed so the same
+    frames always give the same answer."""
+    count = len(curr_points)
+    if count < MIN_POINT_MATCHES:
         return None
-    warp, inliers = cv2.estimateAffinePartial2D(curr_points, prev_points, method=cv2.RANSAC,
-                                                ransacReprojThreshold=RANSAC_THRESHOLD)
-    if warp is None or int(inliers.sum()) < MIN_POINT_MATCHES:
+    curr_points, prev_points = curr_points.astype(np.float64), prev_points.astype(np.float64)
+    first, second = np.random.default_rng(0).integers(0, count, size=(2, RANSAC_SAMPLES))
+    apart = first != second
+    first, second = first[apart], second[apart]
+    a, b = curr_points[second] - curr_points[first], prev_points[second] - prev_points[first]
+    angle = np.arctan2(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0], (a * b).sum(axis=1))
+    cos, sin = np.cos(angle)[:, None], np.sin(angle)[:, None]  # (K, 1): one motion per sample
+    (x, y), (x0, y0), (p0, q0) = curr_points.T, curr_points[first].T, prev_points[first].T
+    # Each sample's motion turns about its first correspondence and puts it on its partner.
+    du = cos * (x - x0[:, None]) - sin * (y - y0[:, None]) + p0[:, None] - prev_points[:, 0]
+    dv = sin * (x - x0[:, None]) + cos * (y - y0[:, None]) + q0[:, None] - prev_points[:, 1]
+    inliers = du * du + dv * dv <= RANSAC_THRESHOLD**2
+    keep = inliers[int(inliers.sum(axis=1).argmax())]
+    if keep.sum() < MIN_POINT_MATCHES:
         return None
-    keep = inliers.ravel().astype(bool)
     return fit_rigid(curr_points[keep], prev_points[keep])
 
 
