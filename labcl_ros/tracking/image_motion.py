@@ -43,6 +43,8 @@ MIN_WORKING_SIDE = 16
 # Pixels this close to a masked one are left out too: JPEG ringing and the blur of the downscale
 # smear the black edge into the ground.
 MASK_MARGIN = 1
+# The aligned frames must share this much of the current frame's ground to be judged at all.
+MIN_OVERLAP = 0.25
 MIN_POINT_MATCHES = 6  # klt and orb: fewer inlier correspondences than this is no estimate
 RANSAC_THRESHOLD = 1.5  # working-image pixels
 RANSAC_SAMPLES = 100  # two-correspondence samples: with 70 % of the matches wrong, 9 are right on average
@@ -178,8 +180,7 @@ class ImageMotionEstimator:
         if previous.problem:
             return _refused(f"previous frame: {previous.problem}")
         box = _crop_box(previous.valid | current.valid)
-        prev = _Crop(previous, box)
-        curr = _Crop(current, box)
+        prev, curr = _Crop.of(previous, box), _Crop.of(current, box)
         warp = _METHOD_FUNCTIONS[self.config.method](prev, curr, self._guess(box))
         if warp is None or not np.isfinite(warp).all():
             return _refused("no estimate")
@@ -237,9 +238,8 @@ class ImageMotionEstimator:
             x0, y0, x1, y1 = self.config.ego_box
             ground[int(y0 * small_h):int(math.ceil(y1 * small_h)), int(x0 * small_w):int(math.ceil(x1 * small_w))] = 0
         valid = cv2.erode(ground, np.ones((2 * MASK_MARGIN + 1,) * 2, np.uint8), borderValue=1).astype(bool)
-        share = float(valid.mean())
         problem = ""
-        if share < self.config.min_ground:
+        if not valid.any() or float(valid.mean()) < self.config.min_ground:
             problem = "too little ground"
         elif float(small_grey[valid].std()) < self.config.min_texture:
             problem = "uniform frame"
@@ -254,12 +254,13 @@ class _Crop:
     grey: np.ndarray
     valid: np.ndarray
 
-    def __init__(self, frame: _Frame, box: tuple[int, int, int, int]) -> None:
+    @classmethod
+    def of(cls, frame: _Frame, box: tuple[int, int, int, int]) -> _Crop:
         x0, y0, x1, y1 = box
-        self.valid = frame.valid[y0:y1, x0:x1]
+        valid = frame.valid[y0:y1, x0:x1]
         grey = frame.grey[y0:y1, x0:x1]
-        mean = float(grey[self.valid].mean()) if self.valid.any() else 0.0
-        self.grey = np.where(self.valid, grey, np.float32(mean))
+        mean = float(grey[valid].mean()) if valid.any() else 0.0
+        return cls(np.where(valid, grey, np.float32(mean)), valid)
 
 
 def _crop_box(valid: np.ndarray) -> tuple[int, int, int, int]:
@@ -302,7 +303,7 @@ def _alignment_score(prev: _Crop, curr: _Crop, warp: np.ndarray) -> float:
     warped = cv2.warpAffine(prev.grey, warp, (width, height), flags=flags)
     inside = cv2.warpAffine(prev.valid.astype(np.uint8), warp, (width, height), flags=cv2.INTER_NEAREST
                             | cv2.WARP_INVERSE_MAP, borderValue=0).astype(bool) & curr.valid
-    if inside.sum() < 0.25 * max(curr.valid.sum(), 1):
+    if inside.sum() < MIN_OVERLAP * max(curr.valid.sum(), 1):
         return 0.0
     a = warped[inside] - warped[inside].mean()
     b = curr.grey[inside] - curr.grey[inside].mean()
@@ -322,7 +323,7 @@ def _phase(prev: _Crop, curr: _Crop, guess: np.ndarray | None) -> np.ndarray:
 
 
 def _ecc_run(prev: np.ndarray, curr: np.ndarray, prev_valid: np.ndarray, curr_valid: np.ndarray,
-             start: np.ndarray, iterations: int) -> tuple[float, np.ndarray]:
+             start: np.ndarray) -> tuple[float, np.ndarray]:
     """ECC from `start`; (-1, start) when it does not converge. The input mask must cover both
     frames' ground: ECC masks only the input (previous) image, so the current frame's mask is
     carried there through the start warp."""
@@ -330,7 +331,7 @@ def _ecc_run(prev: np.ndarray, curr: np.ndarray, prev_valid: np.ndarray, curr_va
     carried = cv2.warpAffine(curr_valid.astype(np.uint8), start, (width, height),
                              flags=cv2.INTER_NEAREST, borderValue=0)
     mask = (prev_valid & carried.astype(bool)).astype(np.uint8)
-    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, iterations, ECC_EPSILON)
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, ECC_ITERATIONS, ECC_EPSILON)
     try:
         score, warp = cv2.findTransformECC(curr, prev, start.astype(np.float32), cv2.MOTION_EUCLIDEAN,
                                            criteria, mask, ECC_BLUR)
@@ -351,13 +352,13 @@ def _ecc(prev: _Crop, curr: _Crop, guess: np.ndarray | None) -> np.ndarray | Non
     for start in starts:
         coarse = start.copy()
         coarse[:, 2] /= 2.0
-        score, warp = _ecc_run(*small, *small_valid, coarse, ECC_ITERATIONS)
+        score, warp = _ecc_run(*small, *small_valid, coarse)
         if score > best_score:
             best_score, best = score, warp
     if best is None:
         return None
     best[:, 2] *= 2.0
-    score, warp = _ecc_run(prev.grey, curr.grey, prev.valid, curr.valid, best, ECC_ITERATIONS)
+    score, warp = _ecc_run(prev.grey, curr.grey, prev.valid, curr.valid, best)
     return warp if score >= 0 else best
 
 
@@ -420,20 +421,18 @@ def _klt(prev: _Crop, curr: _Crop, guess: np.ndarray | None) -> np.ndarray | Non
     return _rigid_fit(corners[keep], tracked[keep])
 
 
-_ORB = cv2.ORB_create(nfeatures=400, edgeThreshold=8, patchSize=15, fastThreshold=10)
-_MATCHER = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
-
-
 def _orb(prev: _Crop, curr: _Crop, guess: np.ndarray | None) -> np.ndarray | None:
+    # Made per call: OpenCV's feature objects are not safe to share across threads.
+    orb = cv2.ORB_create(nfeatures=400, edgeThreshold=8, patchSize=15, fastThreshold=10)
     found = []
     for crop in (prev, curr):
         image = np.clip(crop.grey, 0, 255).astype(np.uint8)
-        keypoints, descriptors = _ORB.detectAndCompute(image, crop.valid.astype(np.uint8))
+        keypoints, descriptors = orb.detectAndCompute(image, crop.valid.astype(np.uint8))
         if descriptors is None:
             return None
         found.append((keypoints, descriptors))
     (kp_prev, d_prev), (kp_curr, d_curr) = found
-    matches = _MATCHER.match(d_curr, d_prev)
+    matches = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(d_curr, d_prev)
     curr_points = np.array([kp_curr[m.queryIdx].pt for m in matches], dtype=np.float32).reshape(-1, 2)
     prev_points = np.array([kp_prev[m.trainIdx].pt for m in matches], dtype=np.float32).reshape(-1, 2)
     return _rigid_fit(curr_points, prev_points)

@@ -139,6 +139,23 @@ def test_a_black_or_uniform_frame_is_refused_and_the_next_good_pair_recovers(bad
     assert recovered.ok and np.abs(apply(recovered.matrix, grid_points()) - apply(truth, grid_points())).max() < 1.5
 
 
+def test_a_black_frame_is_refused_even_when_no_ground_share_is_required():
+    estimator = ImageMotionEstimator(ImageMotionConfig(min_ground=0.0))
+    estimator.update(np.zeros((SIZE, SIZE, 3), np.uint8))
+    assert estimator.update(np.zeros((SIZE, SIZE, 3), np.uint8)).reason == "too little ground"
+
+
+def test_the_same_frames_always_give_the_same_answer():
+    scene = ground()
+    curr, _ = moved(scene, 0.03, (4.0, 22.0))
+    answers = []
+    for _ in range(2):
+        estimator = ImageMotionEstimator()
+        estimator.update(with_ego_car(scene))
+        answers.append(estimator.update(with_ego_car(curr)))
+    assert np.array_equal(answers[0].matrix, answers[1].matrix) and answers[0].confidence == answers[1].confidence
+
+
 def test_a_mostly_black_frame_is_refused_and_a_half_black_one_is_measured():
     scene = ground()
     curr, truth = moved(scene, 0.0, (0.0, 20.0))
