@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 
 from labcl_ros.cpu_features import cpu_name
-from labcl_ros.data.psdet import DEFAULT_VAL_DRIVES, STRIP_HEIGHT, STRIP_WIDTH, find_strips, load_strip, split_by_drive
+from labcl_ros.data.psdet import DEFAULT_VAL_DRIVES, STRIP_HEIGHT, STRIP_WIDTH, find_strips, load_strips, split_by_drive
 from labcl_ros.harness.inference import bench_image
 from labcl_ros.tracking.image_motion import (
     METHODS,
@@ -45,9 +45,9 @@ from labcl_ros.tracking.image_motion import (
 
 # Labels of one junction in two frames lie this close once aligned.
 LABEL_GATE_PX = 12.0
-# Largest motion between consecutive strips the label search considers: the validation drives
-# move up to about 110 px a frame (Grass/..._cd_L, the end of Oblique/..._R).
-LABEL_MAX_SHIFT_PX = 150.0  # of the strip's centre
+# Largest motion of the strip's centre between consecutive strips the label search considers:
+# the validation drives move up to about 110 px a frame (Grass/..._cd_L, the end of Oblique/..._R).
+LABEL_MAX_SHIFT_PX = 150.0
 LABEL_MAX_TURN = 0.35  # rad between consecutive strips (the drives turn up to about 0.1)
 # The label alignment nearest the methods' consensus must be this close to it: alignments a
 # slot spacing apart are 90 px or more apart.
@@ -167,11 +167,6 @@ def consensus(motions: Sequence[ImageMotion], points: np.ndarray) -> np.ndarray 
     return np.median([m[:, :2] @ centroid + m[:, 2] for m in usable], axis=0)
 
 
-def drive_label_motions(points: Sequence[np.ndarray]) -> list[LabelMotion]:
-    """The labels' motion of every consecutive pair of a drive, from the labels alone."""
-    return [label_motion(points[k - 1], points[k]) for k in range(1, len(points))]
-
-
 def motion_error(matrix: np.ndarray, reference: LabelMotion) -> float:
     """Mean distance between where `matrix` and the labels' motion put the matched points."""
     points = reference.matched
@@ -211,18 +206,9 @@ def load_drives(root: Path, drives: Sequence[str] | None, max_pairs: int | None)
     loaded, skipped = [], []
     for name in wanted:
         samples = [s for s in selected if s.drive == name]
-        if max_pairs is not None:
-            samples = samples[:max_pairs + 1]
-        drive = Drive(name, [], [])
-        for sample in samples:
-            try:
-                image, points = load_strip(sample)
-            except (OSError, ValueError) as exc:  # ImageError and LabelError are ValueErrors
-                skipped.append(str(exc))
-                continue
-            drive.strips.append(image)
-            drive.points.append(points)
-        loaded.append(drive)
+        strips, bad = load_strips(samples if max_pairs is None else samples[:max_pairs + 1])
+        loaded.append(Drive(name, [image for _, image, _ in strips], [points for _, _, points in strips]))
+        skipped += bad
     return loaded, skipped
 
 

@@ -69,7 +69,7 @@ class ImageMotionConfig:
     # this are refused as "low confidence": a cut to another place or a failed alignment.
     min_confidence: float = 0.5
     # Largest motion of the image centre between two frames, as a fraction of the image's larger
-    # side; more is refused as a "jump". PSDet's drives move up to 0.16 of the strip a frame.
+    # side; more is refused as a "jump". PSDet's drives move up to about 0.18 of the strip a frame.
     max_translation: float = 0.25
     max_rotation: float = 0.2  # rad between two frames; more is a "jump"
     # Pixels whose grey level is at or below this, in either frame, are no ground (black mosaic

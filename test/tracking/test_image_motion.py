@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from labcl_ros.config import ConfigError
-from labcl_ros.harness.image_motion import consensus, label_motion, load_drives, motion_error
+from labcl_ros.harness.image_motion import label_motion, load_drives, motion_error
 from labcl_ros.tracking.image_motion import METHODS, ImageMotionConfig, ImageMotionEstimator
 
 SIZE = 600
@@ -260,7 +260,7 @@ def test_real_consecutive_strips_agree_with_the_labels():
         assert motion.ok, motion.reason
         # The labels fix the motion up to a slot spacing; the estimate picks which (as the
         # benchmark's consensus does) and must then agree with the labels' fit.
-        said = consensus([motion, motion], drive.points[k])
+        said = apply(motion.matrix, drive.points[k].mean(axis=0, keepdims=True))[0]
         reference = label_motion(drive.points[k - 1], drive.points[k], said)
         assert reference.kind in ("continuous", "unlabelled")
         if reference.kind == "continuous":
