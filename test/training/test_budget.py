@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import time
+from pathlib import Path
 
 import pytest
 import torch
@@ -100,3 +101,31 @@ def test_budget_min_really_trains_and_a_resume_takes_a_budget_of_its_own(make_co
     assert load_checkpoint(out / "last.pt").training_state["global_step"] == steps + 1
     with pytest.raises(SystemExit):
         main(["--config", str(config_file), *common, "--budget-min", "-1"])
+
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def available_memory_gib() -> float:
+    for line in Path("/proc/meminfo").read_text().splitlines():
+        if line.startswith("MemAvailable:"):
+            return int(line.split()[1]) / 2**20
+    return float("inf")
+
+
+@pytest.mark.slow
+def test_the_gpu_recipe_runs_a_one_minute_budget_on_the_cpu(tmp_path, monkeypatch) -> None:
+    """`labcl_train --config config/train_gpu.yaml --device cpu --budget-min 1` from the checkout, with
+    ../shared beside it (or the pack in it): one step or more, validated and written."""
+    if not ((REPO / "psdet_pack").is_dir() or (REPO.parent / "shared" / "psdet").is_dir()):
+        pytest.skip("neither psdet_pack/ nor ../shared/psdet is here")
+    if available_memory_gib() < 12:
+        pytest.skip("the recipe contrasts every cell of a batch of 24: about 10 GB on the CPU")
+    monkeypatch.chdir(REPO)  # the config's data paths are the checkout's
+    out = tmp_path / "gpu_cpu"
+    assert main(["--config", "config/train_gpu.yaml", "--device", "cpu", "--budget-min", "1", "--out", str(out),
+                 "--no-progress"]) == 0
+    rows = log_rows(out / "log.csv")
+    assert rows and int(rows[-1]["steps"]) >= 1 and rows[-1]["strip_recall"] != ""
+    state = load_checkpoint(out / "last.pt").training_state
+    assert state["global_step"] >= 1 and state["epoch"] < 40  # the budget ended it, not the epochs

@@ -1,8 +1,12 @@
 """`labcl_train` end to end on tiny configs: training, resume, the embedding plot, the ablation table,
-the config overrides, and one clear error (no traceback) for bad input."""
+the config overrides, the PSDet pack, and one clear error (no traceback) for bad input."""
 
 from __future__ import annotations
 
+import json
+
+import cv2
+import numpy as np
 import pytest
 import torch
 import yaml
@@ -169,3 +173,31 @@ def test_ema_decay_trains_an_average_that_ships(make_config, synthetic_data, tmp
             torch.testing.assert_close(tensor, best.model.state_dict()[name], atol=2e-3, rtol=2e-3)  # float16
     assert main(["--config", config, "--data", str(synthetic_data), "--out", str(run), "--ema-decay", "1.0"]) == 2
     assert "ema_decay = 1.0 is outside [0, 1)" in capsys.readouterr().err
+
+
+def test_make_pack_validates_as_the_configs_psdet_source_does(make_config, tmp_path, capsys) -> None:
+    copy = tmp_path / "psdet"
+    for drive in ("Open/a_L", "Open/b_R"):
+        for frame in range(3):
+            folder = copy / drive
+            folder.mkdir(parents=True, exist_ok=True)
+            image = np.full((300, 96, 3), 80, np.uint8)
+            image[100:104, :60] = 230
+            assert cv2.imwrite(str(folder / f"{frame:06d}.jpg"), image)
+            labels = folder.parent / f"{folder.name}_xml"
+            labels.mkdir(exist_ok=True)
+            (labels / f"{frame:06d}.xml").write_text("<annotation><object><deleted>0</deleted><polygon><pt><x>120</x>"
+                                                     "<y>204</y></pt></polygon></object></annotation>")
+    data = [DataSource("psdet_pack", "psdet", fallback_paths=[str(copy)], val_drives=["Open/b_R"], max_val_images=1)]
+    config = write_config(tmp_path / "tiny.yaml", make_config(data=data))
+    out = tmp_path / "psdet_pack"
+    assert main(["--make-pack", "--data", str(copy), "--out", str(out), "--config", config]) == 0
+    assert capsys.readouterr().out.startswith(f"wrote 3 training strips of 1 drives and 1 validation strips of 1 "
+                                              f"drives to {out}")
+    manifest = json.loads((out / "PACK.json").read_text())
+    assert manifest["val_strips"] == {"Open/b_R": 1} and manifest["val_drives"] == ["Open/b_R"]
+    (tmp_path / "notes").mkdir()
+    assert main(["--make-pack", "--data", str(copy), "--out", str(tmp_path / "notes")]) == 2
+    assert "is no data pack" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--make-pack", "--out", str(out)])  # no --data
