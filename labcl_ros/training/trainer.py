@@ -37,7 +37,7 @@ from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
 from labcl_ros.model.network import TRAINING_ONLY_PREFIXES, LaBCLNet
 from labcl_ros.training.averaging import WeightAverage
 from labcl_ros.training.budget import TimeBudget
-from labcl_ros.training.config import TrainConfig
+from labcl_ros.training.config import TrainConfig, recorded_train_config
 from labcl_ros.training.data import (
     TARGET_NAMES,
     EpochSampler,
@@ -224,7 +224,10 @@ class Trainer:
         if checkpoint is not None:
             self._restore(checkpoint.model, checkpoint.training_state)
             self.log(f"resumed from {resume} at epoch {self.epoch + 1}, step {self.step}")
-            before = checkpoint.metadata.get("train_config") or {}
+            try:  # read as a config: keys added since the run began take the defaults it ran with
+                before = recorded_train_config(checkpoint.metadata, str(resume)).to_dict()
+            except ConfigError:
+                before = checkpoint.metadata.get("train_config") or {}
             changed = sorted(k for k, v in config.to_dict().items() if k in before and before[k] != v)
             if changed:
                 self.log(f"note: the resumed run changes {', '.join(changed)}; it no longer repeats the original")

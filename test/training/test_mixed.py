@@ -442,6 +442,20 @@ def test_a_source_reads_its_first_folder_that_exists_and_a_missing_optional_one_
         Trainer(config, None, tmp_path / "run3", progress=False, log=quiet)
 
 
+def test_a_run_recorded_before_a_source_key_existed_resumes_without_a_change(make_config, synthetic_data: Path,
+                                                                             strips: Path, tmp_path: Path) -> None:
+    config = mixed_config(make_config, synthetic_data, strips, epochs=2)
+    Trainer(dataclasses.replace(config, epochs=1), None, tmp_path, progress=False, log=quiet).fit()
+    old = load_checkpoint(tmp_path / "last.pt")
+    for source in old.metadata["train_config"]["data"]:
+        del source["fallback_paths"], source["optional"]  # as a run of before these keys recorded it
+    save_checkpoint(tmp_path / "old.pt", old.model, old.metadata, old.training_state)
+    logged: list[str] = []
+    Trainer(config, None, tmp_path, resume=tmp_path / "old.pt", progress=False, log=logged.append)
+    notes = [line for line in logged if line.startswith("note: the resumed run changes")]
+    assert notes == ["note: the resumed run changes epochs; it no longer repeats the original"]
+
+
 def test_skipped_strips_are_summarised_in_the_log_and_listed_in_the_run_folder(make_config, synthetic_data: Path,
                                                                               strips: Path, tmp_path: Path) -> None:
     """A drive's unlabelled strips make one log line, not one per file; skipped.txt names each."""
