@@ -150,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.budget_min is not None:
         if not args.budget_min >= 0:
             parser.error("--budget-min must be >= 0")
-        if args.ablation or args.plot_embeddings or args.ship:
+        if args.ablation or args.plot_embeddings or args.ship or args.make_pack:
             parser.error("--budget-min is for one training run (a new one, --init or --resume)")
     if args.threads is not None:
         if args.threads < 1:
