@@ -50,6 +50,7 @@ labcl_node:
       coast_s: 1.0               # a track missed in view is kept this long (s)
       out_of_view_s: 20.0        # a track out of view is kept this long (s) ...
       out_of_view_m: 12.0        # ... within this distance of the car (m)
+      correction_m: 0.6          # the raw junctions correct the ego-motion by up to this shift (m); 0: never
       measurement_sigma_m: 0.06  # position noise of one detection (m)
       drift_per_m: 0.03          # odometry drift: track uncertainty growth per metre driven
       unknown_motion_s: 0.5      # without ego-motion, carry the tracks on the last velocity this long, then reset

@@ -1,8 +1,9 @@
 """The one `Detector` that the node, bag replay, evaluation and benchmarks share.
 
 BGR image in, junctions and slots out: resize to the network input, forward pass, vectorised
-decoding, DMPR-PS slot rules. Results stay in normalised coordinates with helpers for pixels and
-the vehicle frame, so every adapter converts the same way.
+decoding, DMPR-PS slot rules. Results stay in normalised coordinates with helpers for pixels;
+`labcl_ros.vehicle_frame.VehicleFrame` converts a result to the vehicle frame once, for every
+adapter alike.
 """
 
 from __future__ import annotations
@@ -21,17 +22,10 @@ import torch
 from labcl_ros.backends import Backend, make_backend
 from labcl_ros.config import DetectorConfig
 from labcl_ros.decoding import decode_junctions
-from labcl_ros.geometry import (
-    SlotGeometry,
-    direction_to_pixels,
-    pixel_yaw_to_vehicle,
-    pixels_to_vehicle,
-    slot_geometry,
-    to_pixels,
-)
+from labcl_ros.geometry import direction_to_pixels, to_pixels
 from labcl_ros.model.checkpoint import load_checkpoint
 from labcl_ros.model.network import InferenceNet
-from labcl_ros.slots import infer_slots, slot_depths
+from labcl_ros.slots import infer_slots
 from labcl_ros.structures import Junctions, Slots
 
 LOG = logging.getLogger(__name__)
@@ -96,26 +90,6 @@ def above_threshold(detection: Detection, threshold: float, config: DetectorConf
     junctions = detection.junctions.select(keep)
     return Detection(junctions, image_slots(junctions, detection.image_size, config), detection.image_size,
                      dict(detection.timings))
-
-
-def vehicle_junctions(detection: Detection, config: DetectorConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """x, y (metres) and yaw (rad) of each junction in the vehicle frame."""
-    u, v, angle = detection.junction_pixels()
-    x, y = pixels_to_vehicle(u, v, config.geometry, detection.image_size)
-    return x, y, pixel_yaw_to_vehicle(angle)
-
-
-def vehicle_polygons(detection: Detection, config: DetectorConfig) -> np.ndarray:
-    """(M, 4, 2) slot corners in metres of the vehicle frame."""
-    corners = detection.slot_polygons_pixels()
-    x, y = pixels_to_vehicle(corners[..., 0], corners[..., 1], config.geometry, detection.image_size)
-    return np.stack([x, y], axis=-1)
-
-
-def vehicle_slots(detection: Detection, config: DetectorConfig) -> SlotGeometry:
-    """Centre, yaw, width, depth and entrance ends (metres, vehicle frame) of each slot; the depth
-    is the configured one of its kind."""
-    return slot_geometry(vehicle_polygons(detection, config), slot_depths(detection.slots.kind, config.slots))
 
 
 class Detector:

@@ -17,12 +17,10 @@ from labcl_ros.detector import (
     above_threshold,
     default_model_path,
     resolve_device,
-    vehicle_junctions,
-    vehicle_polygons,
-    vehicle_slots,
 )
 from labcl_ros.model.checkpoint import CheckpointError
 from labcl_ros.slots import slot_depths
+from labcl_ros.vehicle_frame import VehicleFrame
 
 torch.set_num_threads(1)
 
@@ -57,8 +55,8 @@ def test_any_image_size(detector, height: int, width: int) -> None:
     np.testing.assert_allclose(v, j.y * height)
     assert set(detection.timings) == {"preprocess", "forward", "decode", "slots"}
     assert detection.slot_polygons_pixels().shape == (len(detection.slots), 4, 2)
-    x, y, yaw = vehicle_junctions(detection, detector.config)
-    assert x.shape == y.shape == yaw.shape == (len(j),)
+    vehicle = VehicleFrame.from_detection(detection, detector.config)
+    assert vehicle.xy.shape == (len(j), 2) and vehicle.yaw.shape == (len(j),)
 
 
 def test_network_input_is_the_resized_image(detector) -> None:
@@ -180,9 +178,9 @@ def test_vehicle_slots_are_the_slot_polygons_in_metres(detector, height: int, wi
     detection = detector.detect(image(height, width, seed=6))
     slots = detection.slots
     assert len(slots) > 0, "the test image must produce slots"
-    geometry = vehicle_slots(detection, detector.config)
-    corners = vehicle_polygons(detection, detector.config)
-    x, y, _ = vehicle_junctions(detection, detector.config)
+    vehicle = VehicleFrame.from_detection(detection, detector.config)
+    geometry, corners = vehicle.slots, vehicle.corners
+    x, y = vehicle.xy.T
     assert len(geometry) == len(slots)
     # The entrance ends are the slot's junctions, and the polygon's first two corners.
     np.testing.assert_allclose(geometry.a, np.stack([x[slots.a], y[slots.a]], axis=1), atol=1e-12)

@@ -268,7 +268,7 @@ def _process(batch: Sequence[Frame], detector: Detector, stream: _Stream, out: B
         header = Header(stamp=Time(sec=frame.sec, nanosec=frame.nanosec), frame_id=options.frame_id)
         for topic, build in ((JUNCTIONS_TOPIC, junction_cloud), (PARKING_SLOTS_TOPIC, parking_slot_cloud),
                              (SLOT_POSES_TOPIC, slot_pose_array), (SLOTS_TOPIC, slot_markers)):
-            out.write(topic, frame.log_time, serialize_message(build(detection, options.config, header)))
+            out.write(topic, frame.log_time, serialize_message(build(result.vehicle, header)))
         published = stream.output_tracks(result) if result.tracks is not None else None
         if published is not None:
             tracks, frame_id = published
@@ -317,8 +317,9 @@ class _Outputs:
             write_json(options.pred_dir / f"{name}.json",
                        prediction_dict(detection.junctions, detection.slots, detection.image_size))
         if options.track_pred_dir is not None:
-            junctions, slots = result.tracks.in_image(options.config)
-            write_json(options.track_pred_dir / f"{name}.json", prediction_dict(junctions, slots, detection.image_size))
+            inside = result.tracks.in_image(options.config)
+            write_json(options.track_pred_dir / f"{name}.json",
+                       prediction_dict(inside.junctions, inside.slots, detection.image_size))
         if options.labels_dir is not None and frame.label is not None:
             write_json(options.labels_dir / f"{name}.json", frame.label)
         if self._video_tmp is not None:

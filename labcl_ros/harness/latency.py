@@ -30,6 +30,7 @@ from labcl_ros.ros.diagnostics import LATENCY_WINDOW
 from labcl_ros.ros.messages import debug_image, junction_cloud, raw_image, slot_markers
 from labcl_ros.ros.node import LabclNode
 from labcl_ros.ros.spinning import BackgroundSpin
+from labcl_ros.vehicle_frame import VehicleFrame
 
 NAMESPACE = "/labcl_latency"
 ANSWER_TIMEOUT_S = 30.0
@@ -120,8 +121,9 @@ def measure_added_latency(model_path: str | Path, frames: int = 100, warmup: int
     for _ in range(warmup + frames):
         started = time.perf_counter()
         decoded = decode_raw(message.encoding, message.height, message.width, message.step, message.data, False)
-        junction_cloud(detection, config, Header())
-        slot_markers(detection, config, Header())
+        frame = VehicleFrame.from_detection(detection, config)
+        junction_cloud(frame, Header())
+        slot_markers(frame, Header())
         if debug:
             debug_image(decoded, detection, Header())
         conversion.append(time.perf_counter() - started)

@@ -26,6 +26,7 @@ from labcl_ros.model.network import PRED_COS, PRED_SCORE, PRED_SHAPE, PRED_SIN, 
 from labcl_ros.slots import infer_slots
 from labcl_ros.slots.rules import infer_slots_scalar, infer_slots_vectorised, slot_path
 from labcl_ros.structures import SHAPE_L, SHAPE_T, Junctions
+from labcl_ros.vehicle_frame import VehicleFrame
 
 
 @dataclass
@@ -112,7 +113,7 @@ def batch_throughput(detector: Detector, image: np.ndarray, batch_sizes: Sequenc
 
 
 def message_building(detector: Detector, image: np.ndarray, runs: int, warmup: int) -> Timing | str:
-    """PointCloud2 and MarkerArray of one detection, as the node and replay build them."""
+    """The vehicle frame, PointCloud2 and MarkerArray of one detection, as the node and replay build them."""
     try:
         from std_msgs.msg import Header
 
@@ -122,9 +123,10 @@ def message_building(detector: Detector, image: np.ndarray, runs: int, warmup: i
     detection = detector.detect(image)
     header = Header(frame_id="base_link")
 
-    def build() -> None:
-        junction_cloud(detection, detector.config, header)
-        slot_markers(detection, detector.config, header)
+    def build() -> None:  # the node converts the detection once, then builds every message from it
+        frame = VehicleFrame.from_detection(detection, detector.config)
+        junction_cloud(frame, header)
+        slot_markers(frame, header)
 
     return time_call(build, runs, warmup)
 

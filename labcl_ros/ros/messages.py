@@ -1,6 +1,8 @@
-"""rclpy messages from detections and images, shared by the live node and bag replay.
+"""rclpy messages from a frame's result and images, shared by the live node and bag replay.
 
-Replay serialises exactly these messages, so a replayed bag cannot be told from the node's output.
+The builders read a `VehicleFrame`, the frame's result converted to metres once; the track
+builders read a `TrackedFrame` (its `frame` is such a result, plus the track fields). Replay
+serialises exactly these messages, so a replayed bag cannot be told from the node's output.
 """
 
 from __future__ import annotations
@@ -13,7 +15,6 @@ from sensor_msgs.msg import CompressedImage, Image, PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from labcl_ros.config import DetectorConfig
 from labcl_ros.detector import Detection
 from labcl_ros.geometry import yaw_quaternions
 from labcl_ros.imaging import encode_compressed, encode_raw
@@ -114,10 +115,9 @@ def _track_points(points: np.ndarray, tracks: TrackFields) -> np.ndarray:
     return points
 
 
-def junction_cloud(detection: Detection, config: DetectorConfig, header: Header) -> PointCloud2:
+def junction_cloud(frame: VehicleFrame, header: Header) -> PointCloud2:
     """One point per junction: x, y, z (m), yaw (rad, REP 103), score, shape (0 T, 1 L), u, v (px)."""
-    return _cloud(_junction_points(VehicleFrame.from_detection(detection, config), JUNCTION_DTYPE),
-                  JUNCTION_FIELDS, header)
+    return _cloud(_junction_points(frame, JUNCTION_DTYPE), JUNCTION_FIELDS, header)
 
 
 def cloud_points(cloud: PointCloud2, dtype: np.dtype = JUNCTION_DTYPE) -> np.ndarray:
@@ -126,9 +126,9 @@ def cloud_points(cloud: PointCloud2, dtype: np.dtype = JUNCTION_DTYPE) -> np.nda
     return np.frombuffer(memoryview(cloud.data).cast("B"), dtype=dtype, count=cloud.width * cloud.height)
 
 
-def parking_slot_cloud(detection: Detection, config: DetectorConfig, header: Header) -> PointCloud2:
+def parking_slot_cloud(frame: VehicleFrame, header: Header) -> PointCloud2:
     """One point per slot, as SLOT_DTYPE, in the order of `slot_pose_array`; empty without slots."""
-    return _cloud(_slot_points(VehicleFrame.from_detection(detection, config), SLOT_DTYPE), SLOT_FIELDS, header)
+    return _cloud(_slot_points(frame, SLOT_DTYPE), SLOT_FIELDS, header)
 
 
 def slot_points(cloud: PointCloud2) -> np.ndarray:
@@ -136,17 +136,13 @@ def slot_points(cloud: PointCloud2) -> np.ndarray:
     return cloud_points(cloud, SLOT_DTYPE)
 
 
-def _pose_array(frame: VehicleFrame, header: Header) -> PoseArray:
+def slot_pose_array(frame: VehicleFrame, header: Header) -> PoseArray:
+    """One pose per slot at its centre on the ground, x axis into the slot, z up; empty without slots."""
     geometry = frame.slots
     poses = [Pose(position=Point(x=float(x), y=float(y), z=0.0),
                   orientation=Quaternion(x=float(qx), y=float(qy), z=float(qz), w=float(qw)))
              for (x, y), (qx, qy, qz, qw) in zip(geometry.centre, yaw_quaternions(geometry.yaw))]
     return PoseArray(header=header, poses=poses)
-
-
-def slot_pose_array(detection: Detection, config: DetectorConfig, header: Header) -> PoseArray:
-    """One pose per slot at its centre on the ground, x axis into the slot, z up; empty without slots."""
-    return _pose_array(VehicleFrame.from_detection(detection, config), header)
 
 
 def _rgba(bgr: tuple[int, int, int], alpha: float = 1.0) -> ColorRGBA:
@@ -185,10 +181,9 @@ def _markers(frame: VehicleFrame, header: Header, slot_ids: np.ndarray, junction
     return MarkerArray(markers=markers)
 
 
-def slot_markers(detection: Detection, config: DetectorConfig, header: Header) -> MarkerArray:
+def slot_markers(frame: VehicleFrame, header: Header) -> MarkerArray:
     """DELETEALL, then per slot a closed LINE_STRIP (ns 'slots'), then per junction an ARROW
     (ns 'junctions'), all on the ground plane in metres."""
-    frame = VehicleFrame.from_detection(detection, config)
     return _markers(frame, header, np.arange(frame.slot_count), np.arange(len(frame)), labelled=False)
 
 
@@ -207,7 +202,7 @@ def track_slot_cloud(tracks: TrackedFrame, header: Header) -> PointCloud2:
 
 def track_pose_array(tracks: TrackedFrame, header: Header) -> PoseArray:
     """One pose per slot track, in the order of `track_slot_cloud`."""
-    return _pose_array(tracks.frame, header)
+    return slot_pose_array(tracks.frame, header)
 
 
 def track_markers(tracks: TrackedFrame, header: Header) -> MarkerArray:

@@ -1,6 +1,7 @@
 """`LabclNode`: images in, junctions (PointCloud2), slots for a planner (PointCloud2 and
-PoseArray) and for RViz (MarkerArray), a debug image and /diagnostics out. All detection is the
-`Detector`'s; this file is conversion, QoS and threading.
+PoseArray) and for RViz (MarkerArray), a debug image and /diagnostics out; with tracking, odometry
+in and the same outputs as tracks (`tracks/*`, with stable IDs). All detection is the `Detector`'s
+and all tracking the `TrackingPipeline`'s; this file is conversion, QoS and threading.
 
 The subscription callback only hands the newest message to a worker thread (an older one still
 waiting is dropped and counted), so a slow model never builds a queue and latency stays bounded.
@@ -12,6 +13,7 @@ by `LabclNode`, which runs the first two in its constructor, and by the managed
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import threading
 import time
@@ -21,6 +23,7 @@ import rclpy
 import torch
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
+from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -33,15 +36,28 @@ from visualization_msgs.msg import MarkerArray
 
 from labcl_ros.config import ConfigError
 from labcl_ros.detector import Detector
+from labcl_ros.geometry import quaternion_yaw
 from labcl_ros.imaging import ImageDecodeError, decode_compressed, decode_raw
 from labcl_ros.ros.diagnostics import FrameStatistics, diagnostic_array
-from labcl_ros.ros.messages import debug_image, junction_cloud, parking_slot_cloud, slot_markers, slot_pose_array
+from labcl_ros.ros.messages import (
+    debug_image,
+    junction_cloud,
+    parking_slot_cloud,
+    slot_markers,
+    slot_pose_array,
+    track_junction_cloud,
+    track_markers,
+    track_pose_array,
+    track_slot_cloud,
+)
 from labcl_ros.ros.parameters import NODE_NAME, PARAMETERS, PARAMETERS_BY_NAME, NodeSettings, settings_from_values
+from labcl_ros.tracking.pipeline import FrameResult, TrackingPipeline
 
 DIAGNOSTICS_PERIOD_S = 1.0
 QOS_CHECK_PERIOD_S = 0.5
 LOG_THROTTLE_S = 5.0
 OUTPUT_QOS = QoSProfile(depth=5)  # reliable, volatile: what RViz and recorders subscribe with
+ODOMETRY_QOS = QoSProfile(depth=50)  # a second of 50 Hz odometry may wait while the executor is busy
 
 
 @dataclass
@@ -113,6 +129,10 @@ class SlotDetectionMixin:
         self.add_post_set_parameters_callback(self._apply_parameters)
 
         self.detector: Detector | None = None  # loaded by _configure, released by _cleanup
+        self.pipeline: TrackingPipeline | None = None  # likewise: the tracks, the ego-motion
+        self._odometry = None  # the odometry subscription, while active
+        self._odometry_frame = ""  # frame_id of the odometry last received
+        self._tracks_unpublished = 0  # frames without an odometry pose for output_frame odometry
         self._settings: NodeSettings | None = None
         self.statistics = FrameStatistics()
         self._message_type: type = Image
@@ -143,6 +163,7 @@ class SlotDetectionMixin:
         detector = Detector(settings.model_path or None, settings.detector, settings.device, settings.require_device,
                             settings.backend)
         self._settings, self.detector, self._topic = settings, detector, topic
+        self.pipeline = TrackingPipeline(settings.detector, settings.tracking)
         self._message_type = CompressedImage if settings.compressed else Image
         self.statistics = FrameStatistics()  # a new model, new figures
         self._create_outputs()
@@ -155,6 +176,10 @@ class SlotDetectionMixin:
         self._parking_slots = self._output(PointCloud2, "parking_slots", OUTPUT_QOS)
         self._slot_poses = self._output(PoseArray, "slot_poses", OUTPUT_QOS)
         self._slots = self._output(MarkerArray, "slots", OUTPUT_QOS)
+        self._track_junctions = self._output(PointCloud2, "tracks/junctions", OUTPUT_QOS)
+        self._track_parking_slots = self._output(PointCloud2, "tracks/parking_slots", OUTPUT_QOS)
+        self._track_slot_poses = self._output(PoseArray, "tracks/slot_poses", OUTPUT_QOS)
+        self._track_slots = self._output(MarkerArray, "tracks/slots", OUTPUT_QOS)
         self._debug_image = self._output(Image, "debug_image", QoSProfile(depth=1))
 
     def _output(self, message_type: type, topic: str, qos: QoSProfile) -> Publisher:
@@ -182,8 +207,12 @@ class SlotDetectionMixin:
         undoes it."""
         self._subscribe(self._wanted_reliability() or qos_profile_sensor_data.reliability)
         self._qos_timer = self.create_timer(QOS_CHECK_PERIOD_S, self._follow_publisher_reliability)
+        self._odometry = self.create_subscription(Odometry, "odom", self._on_odometry, ODOMETRY_QOS)
 
     def _destroy_inputs(self) -> None:
+        if self._odometry is not None:
+            self.destroy_subscription(self._odometry)
+            self._odometry = None
         if self._qos_timer is not None:
             self.destroy_timer(self._qos_timer)
             self._qos_timer = None
@@ -192,9 +221,12 @@ class SlotDetectionMixin:
             self._subscription, self._reliability = None, None
 
     def _deactivate(self) -> None:
-        """Unsubscribe (no image is received, decoded or run any more), then stop the worker."""
+        """Unsubscribe (no image is received, decoded or run any more), then stop the worker; the
+        tracks are cleared unless `tracking.keep_on_deactivate`."""
         self._destroy_inputs()
         self._stop_worker()
+        if self.pipeline is not None and not self._settings.tracking.keep_on_deactivate:
+            self.pipeline.reset()
 
     def _stop_worker(self) -> None:
         """The worker finishes the frame in hand; one still waiting is dropped (and counted)."""
@@ -211,7 +243,7 @@ class SlotDetectionMixin:
             self._destroy_output_publisher(publisher)
         self._outputs.clear()
         on_cuda = self.detector is not None and self.detector.device.type == "cuda"
-        self.detector, self._settings = None, None
+        self.detector, self.pipeline, self._settings = None, None, None
         gc.collect()  # the model's tensors and ONNX Runtime session go with the last reference
         if on_cuda:
             torch.cuda.empty_cache()  # hand torch's cached GPU memory back to the driver
@@ -246,6 +278,9 @@ class SlotDetectionMixin:
         if self.detector is not None:  # unconfigured, the next configure reads them
             settings = settings_from_values(self._parameter_values())
             self.detector.config = settings.detector
+            self.pipeline.configure(settings.detector, settings.tracking)
+            if not settings.tracking.enabled:
+                self.pipeline.reset()
             self._settings = settings  # one reference swap: a frame in flight sees old or new settings
         changed = ", ".join(f"{p.name}={p.value}" for p in parameters)
         self.get_logger().info(f"parameters changed: {changed}")
@@ -309,6 +344,18 @@ class SlotDetectionMixin:
         if self._frames.put(PendingFrame(message, time.perf_counter())):
             self.statistics.frame_dropped()
 
+    def _on_odometry(self, message: Odometry) -> None:
+        """Into the ego-motion's buffer (thread-safe); what it refuses is counted there."""
+        pipeline = self.pipeline
+        if pipeline is None or not self._settings.tracking.enabled:
+            return
+        pose = message.pose.pose
+        q = pose.orientation
+        stamp = message.header.stamp
+        self._odometry_frame = message.header.frame_id
+        pipeline.add_odometry(stamp.sec * 1_000_000_000 + stamp.nanosec, pose.position.x, pose.position.y,
+                              quaternion_yaw(q.x, q.y, q.z, q.w))
+
     def _work(self, frames: LatestFrame) -> None:
         while (frame := frames.take()) is not None:
             try:
@@ -332,18 +379,38 @@ class SlotDetectionMixin:
             self.statistics.frame_rejected(exc.reason)
             self.get_logger().warning(f"rejected a frame on {self._topic}: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
             return
-        settings = self._settings
+        settings, pipeline = self._settings, self.pipeline
         started = time.perf_counter()
-        detection = self.detector.detect(image)
+        candidates = self.detector.detect(image, pipeline.candidate_config)
         detect_s = time.perf_counter() - started
-        header = Header(stamp=message.header.stamp, frame_id=settings.frame_id)
-        self._junctions.publish(junction_cloud(detection, settings.detector, header))
-        self._parking_slots.publish(parking_slot_cloud(detection, settings.detector, header))
-        self._slot_poses.publish(slot_pose_array(detection, settings.detector, header))
-        self._slots.publish(slot_markers(detection, settings.detector, header))
+        stamp = message.header.stamp
+        result = pipeline.step(candidates, image, stamp.sec * 1_000_000_000 + stamp.nanosec)
+        header = Header(stamp=stamp, frame_id=settings.frame_id)
+        raw = result.vehicle
+        self._junctions.publish(junction_cloud(raw, header))
+        self._parking_slots.publish(parking_slot_cloud(raw, header))
+        self._slot_poses.publish(slot_pose_array(raw, header))
+        self._slots.publish(slot_markers(raw, header))
+        if result.tracks is not None:
+            self._publish_tracks(result, header)
         if settings.publish_debug_image:
-            self._debug_image.publish(debug_image(image, detection, header))
+            self._debug_image.publish(debug_image(image, result.detection, header))
         self.statistics.frame_processed(time.perf_counter() - frame.received, detect_s)
+
+    def _publish_tracks(self, result: FrameResult, header: Header) -> None:
+        """The tracks at the image's stamp, in `frame_id`, or with `tracking.output_frame`
+        odometry in the odometry's frame (a frame without an odometry pose publishes no tracks)."""
+        tracks = result.tracks
+        if self._settings.tracking.output_frame == "odometry":
+            if result.motion.odometry_pose is None:
+                self._tracks_unpublished += 1
+                return
+            tracks = dataclasses.replace(tracks, frame=tracks.frame.transformed(result.motion.odometry_pose))
+            header = Header(stamp=header.stamp, frame_id=self._odometry_frame)
+        self._track_junctions.publish(track_junction_cloud(tracks, header))
+        self._track_parking_slots.publish(track_slot_cloud(tracks, header))
+        self._track_slot_poses.publish(track_pose_array(tracks, header))
+        self._track_slots.publish(track_markers(tracks, header))
 
     # Diagnostics and shutdown -------------------------------------------------------------
 
@@ -353,6 +420,8 @@ class SlotDetectionMixin:
         if self.detector is not None:
             info |= {"model": str(self.detector.model_path), "device": str(self.detector.device),
                      "backend": self.detector.backend.name}
+        if self.pipeline is not None and self._settings.tracking.enabled:
+            info |= self.pipeline.diagnostics() | {"tracks_unpublished": str(self._tracks_unpublished)}
         if self._subscription is not None:
             info |= {"topic": self._topic, "reliability": self._reliability.name.lower()}
         name = f"{self.get_fully_qualified_name()}: parking slot detection"

@@ -125,6 +125,7 @@ _TRACKING_FIELDS: dict[str, tuple[str, tuple[float, float] | tuple[str, ...] | N
                 (0.0, 3600.0)),
     "out_of_view_s": ("A track out of view is kept this long (s) ...", (0.0, 3600.0)),
     "out_of_view_m": ("... and while within this distance (m) of the car", (0.0, 1000.0)),
+    "correction_m": ("The raw junctions correct the ego-motion by up to this shift (m); 0: never", (0.0, 5.0)),
     "measurement_sigma_m": ("Position noise (m) of one detection in the track filter", (1e-4, 10.0)),
     "drift_per_m": ("Growth (m per m driven) of a track's position uncertainty: the odometry's drift",
                     (0.0, 1.0)),

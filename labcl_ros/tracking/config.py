@@ -32,6 +32,10 @@ class TrackingConfig:
     # A track out of view is kept this long, and as long as it lies within this distance of the car.
     out_of_view_s: float = 20.0
     out_of_view_m: float = 12.0
+    # The raw junctions correct the ego-motion by a shift of up to this much (0: never), so a
+    # motion error does not split tracks; kept well under a slot's width, so no slot is taken for
+    # its neighbour.
+    correction_m: float = 0.6
     # Measurement noise of one detection, and the growth of a track's uncertainty per metre driven
     # (odometry drift), which lets the fused position follow a drifting ego-motion.
     measurement_sigma_m: float = 0.06

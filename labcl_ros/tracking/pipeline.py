@@ -91,6 +91,18 @@ class TrackingPipeline:
         self.tracker.reset()
         self.ego_motion.reset()
 
+    def diagnostics(self) -> dict[str, str]:
+        """What the tracking has done so far, as /diagnostics key/values."""
+        tracker, motion = self.tracker, self.ego_motion
+        values = {"tracking_motion_source": self.tracking.motion_source,
+                  "tracks": str(tracker.live_tracks), "track_resets": str(tracker.resets),
+                  "motion_corrected_by_junctions": str(tracker.corrected),
+                  "motion_from_junctions_only": str(tracker.recovered),
+                  "odometry_accepted": str(motion.odometry.accepted)}
+        values |= {f"motion_{name}": str(count) for name, count in sorted(motion.sources.items())}
+        values |= {name: str(count) for name, count in sorted(motion.odometry.faults.items())}
+        return values
+
     def step(self, candidates: Detection, image: np.ndarray, stamp_ns: int) -> FrameResult:
         """`candidates`: the detection of `image` with `candidate_config`."""
         config, tracking = self.detector_config, self.tracking

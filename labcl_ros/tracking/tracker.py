@@ -27,13 +27,14 @@ from labcl_ros.slots import slot_depths
 from labcl_ros.structures import SHAPE_L, SHAPE_T, Junctions, Slots
 from labcl_ros.tracking.config import TrackingConfig
 from labcl_ros.tracking.ego_motion import Motion
-from labcl_ros.tracking.se2 import IDENTITY, apply, compose, distance, inverse, wrap
+from labcl_ros.tracking.se2 import IDENTITY, apply, between, compose, distance, inverse, wrap
 from labcl_ros.vehicle_frame import VehicleFrame
 
 TENTATIVE, CONFIRMED, COASTING = 0, 1, 2
 STATE_NAMES = ("tentative", "confirmed", "coasting")
 NS = 1_000_000_000
 _NO_MATCH = 1e9
+MIN_ANCHORS = 2  # raw junctions that must agree on a motion correction
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,7 @@ class TrackedFrame:
     slots: TrackFields
     reset: bool  # the tracks were started afresh at this frame (cut, reset or motion lost)
 
-    def in_image(self, config: DetectorConfig) -> tuple[Junctions, Slots]:
+    def in_image(self, config: DetectorConfig) -> TracksInImage:
         """The tracks inside the part of the image where the detector reports junctions (within
         `decode.boundary`), in normalised coordinates of the image, as a detection holds them: what
         a scorer reads from a prediction file. Slots need both junctions inside. The tracks must be
@@ -69,8 +70,7 @@ class TrackedFrame:
         frame, boundary = self.frame, config.decode.boundary
         width, height = frame.image_size
         x, y = frame.uv[:, 0] / width, frame.uv[:, 1] / height
-        inside = (x >= boundary) & (x <= 1 - boundary) & (y >= boundary) & (y <= 1 - boundary)
-        keep = np.nonzero(inside)[0]
+        keep = np.nonzero((x >= boundary) & (x <= 1 - boundary) & (y >= boundary) & (y <= 1 - boundary))[0]
         direction = direction_from_pixels(pixel_yaw_to_vehicle(frame.yaw[keep]), frame.image_size)
         junctions = Junctions(x[keep], y[keep], direction, frame.shape[keep], frame.score[keep])
         new_index = np.full(len(frame), -1, dtype=np.int64)
@@ -79,8 +79,17 @@ class TrackedFrame:
         both = (a >= 0) & (b >= 0)
         u, v = vehicle_to_pixels(frame.corners[both, :, 0], frame.corners[both, :, 1], config.geometry,
                                  frame.image_size)
-        polygon = np.stack([u / width, v / height], axis=-1)
-        return junctions, Slots(a[both], b[both], frame.slot_score[both], frame.slot_kind[both], polygon)
+        slots = Slots(a[both], b[both], frame.slot_score[both], frame.slot_kind[both],
+                      np.stack([u / width, v / height], axis=-1))
+        return TracksInImage(junctions, slots, self.junctions.track_id[keep], self.slots.track_id[both])
+
+
+@dataclass(frozen=True)
+class TracksInImage:
+    junctions: Junctions  # normalised coordinates of the image
+    slots: Slots  # indices into `junctions`
+    junction_ids: np.ndarray  # uint32 track IDs, parallel to junctions
+    slot_ids: np.ndarray  # parallel to slots
 
 
 @dataclass
@@ -143,10 +152,17 @@ class Tracker:
         self._last_known_ns: int | None = None
         self._last_ns: int | None = None
         self.resets = 0
+        self.corrected = 0  # frames whose motion the junctions corrected
+        self.recovered = 0  # frames whose motion only the junctions gave
 
     @property
     def next_id(self) -> int:
         return self._next_id
+
+    @property
+    def live_tracks(self) -> int:
+        """Junction and slot tracks held now, in every state."""
+        return len(self._junctions) + len(self._slots)
 
     def reset(self) -> None:
         """Start afresh: every track deleted; IDs go on counting."""
@@ -162,8 +178,9 @@ class Tracker:
         """`detections`: the frame's junctions and slots down to the candidate threshold;
         `confirming` (bool per junction) and `confirming_slots` (bool per slot) mark those of the
         raw output, which confirm their tracks at once."""
-        reset = self._move(stamp_ns, motion)
-        step_m = 0.0 if motion.delta is None or reset else distance(motion.delta)
+        previous_pose = self._pose.copy()
+        reset = self._move(stamp_ns, motion, detections.xy[confirming], detections.image_size)
+        step_m = 0.0 if reset else distance(between(previous_pose, self._pose))
         tracks = self._junctions
         std = np.sqrt(tracks.variance) + self.config.drift_per_m * step_m
         tracks.variance = std * std
@@ -182,29 +199,73 @@ class Tracker:
 
     # Motion -------------------------------------------------------------------------------
 
-    def _move(self, stamp_ns: int, motion: Motion) -> bool:
-        """Carry the world pose by the motion; True when the tracks had to start again."""
+    def _move(self, stamp_ns: int, motion: Motion, anchors: np.ndarray, image_size: tuple[int, int]) -> bool:
+        """Carry the world pose by the motion, corrected by the junctions: the raw detections
+        (`anchors`, vehicle frame) are precise fixed points, so the shift that puts the established
+        tracks onto them mends the motion's error, and where the motion is unknown, or the images
+        called it a cut, they can still show the car moved on over the same ground. True when the
+        tracks had to start again."""
         dt = (stamp_ns - self._last_ns) / NS if self._last_ns is not None else 0.0
         if self._last_ns is not None and dt < 0:
             self.reset()  # time ran backwards: a bag that loops, a clock reset
             return True
-        if motion.cut:
-            self.reset()
-            return True
         if motion.delta is not None:
-            self._pose = compose(self._pose, motion.delta)
-            if dt > 0:
-                self._velocity = motion.delta / dt
-            self._last_known_ns = stamp_ns
-            return False
-        if self._last_known_ns is None:
-            return False  # nothing known yet: the first frame, or the first after a reset
-        if (stamp_ns - self._last_known_ns) / NS > self.config.unknown_motion_s or self._velocity is None:
+            predicted = compose(self._pose, motion.delta)
+        elif self._velocity is not None and self._last_known_ns is not None and (
+                stamp_ns - self._last_known_ns) / NS <= self.config.unknown_motion_s:
+            predicted = compose(self._pose, self._velocity * dt)  # the last velocity carries it
+        else:
+            predicted = None
+        if predicted is not None:
+            correction, inliers = self._junction_correction(predicted, anchors, image_size)
+            # Below what the anchors' own scatter gives, a shift would only add their noise.
+            noise = 2.0 * self.config.measurement_sigma_m / np.sqrt(max(inliers, 1))
+            if inliers >= MIN_ANCHORS and np.linalg.norm(correction) > noise:
+                predicted = compose(predicted, np.array([-correction[0], -correction[1], 0.0]))
+                self.corrected += 1
+            if motion.delta is not None or inliers >= MIN_ANCHORS:
+                if motion.delta is None:
+                    self.recovered += 1
+                if dt > 0:
+                    self._velocity = between(self._pose, predicted) / dt
+                self._pose = predicted
+                self._last_known_ns = stamp_ns
+                return False
+        if motion.cut or predicted is None:
             had_tracks = len(self._junctions) > 0
-            self.reset()
+            if had_tracks or motion.cut:
+                self.reset()
             return had_tracks
-        self._pose = compose(self._pose, self._velocity * dt)  # coast on the last velocity
+        self._pose = predicted  # unknown for now: coasting on the last velocity
         return False
+
+    def _junction_correction(self, pose: np.ndarray, anchors: np.ndarray,
+                             image_size: tuple[int, int]) -> tuple[np.ndarray, int]:
+        """The shift (vehicle frame) that puts the most established tracks within
+        `measurement_sigma_m` x 3 of an anchor, searched among the track-to-anchor offsets up to
+        `correction_m`, refined as the mean of its inliers' offsets; and how many anchors it fits."""
+        tracks = self._junctions
+        if self.config.correction_m <= 0 or len(anchors) < MIN_ANCHORS or len(tracks) < MIN_ANCHORS:
+            return np.zeros(2), 0
+        established = (tracks.state != TENTATIVE) & (tracks.hits >= 2)
+        predicted = apply(inverse(pose), tracks.xy[established])
+        if len(predicted) < MIN_ANCHORS:
+            return np.zeros(2), 0
+        offsets = (anchors[None, :, :] - predicted[:, None, :]).reshape(-1, 2)
+        offsets = offsets[np.linalg.norm(offsets, axis=1) <= self.config.correction_m]
+        if len(offsets) == 0:
+            return np.zeros(2), 0
+        tolerance = 3.0 * self.config.measurement_sigma_m
+        # (candidate, track, anchor) distances once shifted: at most a few hundred candidates.
+        shifted = predicted[None, :, None, :] + offsets[:, None, None, :] - anchors[None, None, :, :]
+        near = np.linalg.norm(shifted, axis=3) <= tolerance
+        fitted = near.any(axis=1).sum(axis=1)  # anchors with a track near, per candidate
+        best = int(np.argmax(fitted - 1e-3 * np.linalg.norm(offsets, axis=1)))  # ties: the smaller shift
+        if fitted[best] < MIN_ANCHORS:
+            return np.zeros(2), int(fitted[best])
+        pairs = np.argwhere(near[best])
+        refined = (anchors[pairs[:, 1]] - predicted[pairs[:, 0]]).mean(axis=0)
+        return refined, int(fitted[best])
 
     # Junction tracks ----------------------------------------------------------------------
 

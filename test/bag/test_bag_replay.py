@@ -30,11 +30,12 @@ from labcl_ros.bag.reader import BagError, ImageBag
 from labcl_ros.bag.replay import OUTPUT_TYPES, TRACK_TOPICS, ReplayOptions, replay
 from labcl_ros.config import DetectorConfig
 from labcl_ros.data.labels import prediction_dict
-from labcl_ros.detector import Detector, vehicle_junctions, vehicle_polygons, vehicle_slots
+from labcl_ros.detector import Detector
 from labcl_ros.ros.messages import raw_image
 from labcl_ros.ros.node import LabclNode
 from labcl_ros.ros.spinning import BackgroundSpin
 from labcl_ros.tools.eval import main as eval_main
+from labcl_ros.vehicle_frame import VehicleFrame
 from labcl_ros.visualization import draw_detection
 
 # PointField datatypes: UINT8 = 2, UINT32 = 6, FLOAT32 = 7.
@@ -110,7 +111,8 @@ def test_round_trip_matches_detect(tmp_path: Path, bag_of, scene_folder: Path, d
                                                                 source_message.header.stamp.nanosec)
             assert header.frame_id == "base_link"
         points = _cloud_points(cloud)
-        x, y, yaw = vehicle_junctions(expected, low_threshold)
+        vehicle = VehicleFrame.from_detection(expected, low_threshold)
+        (x, y), yaw = vehicle.xy.T, vehicle.yaw
         u, v, _ = expected.junction_pixels()
         np.testing.assert_allclose(points["x"], x, atol=1e-5)  # float32 of metres
         np.testing.assert_allclose(points["y"], y, atol=1e-5)
@@ -123,13 +125,13 @@ def test_round_trip_matches_detect(tmp_path: Path, bag_of, scene_folder: Path, d
         assert markers.markers[0].action == 3  # DELETEALL
         polygons = [m for m in markers.markers if m.ns == "slots"]
         assert len(polygons) == len(expected.slots)
-        for marker, corners in zip(polygons, vehicle_polygons(expected, low_threshold)):
+        for marker, corners in zip(polygons, vehicle.corners):
             assert marker.type == 4  # LINE_STRIP, closed
             drawn = np.array([[p.x, p.y] for p in marker.points])
             np.testing.assert_allclose(drawn, np.vstack([corners, corners[:1]]), atol=1e-9)
         assert sum(m.ns == "junctions" for m in markers.markers) == len(expected.junctions)
         slots = _cloud_points(parking, EXPECTED_SLOT_FIELDS, 56)
-        geometry = vehicle_slots(expected, low_threshold)
+        geometry = vehicle.slots
         np.testing.assert_allclose(np.stack([slots["x"], slots["y"]], axis=1), geometry.centre, atol=1e-5)
         np.testing.assert_allclose(np.stack([slots["ax"], slots["ay"], slots["bx"], slots["by"]], axis=1),
                                    np.hstack([geometry.a, geometry.b]), atol=1e-5)

@@ -24,6 +24,7 @@ from labcl_ros.config import DetectorConfig, GeometryConfig
 from labcl_ros.detector import Detection, image_slots
 from labcl_ros.ros.messages import parking_slot_cloud, slot_points
 from labcl_ros.structures import SHAPE_L, SHAPE_T, SLOT_PARALLEL, SLOT_PERPENDICULAR, Junctions, Slots
+from labcl_ros.vehicle_frame import VehicleFrame
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "nearest_slot.py"
 HEADER = Header(stamp=Time(sec=7, nanosec=250), frame_id="base_link")
@@ -44,7 +45,8 @@ def _scene(config: DetectorConfig) -> Detection:
 
 def test_read_points_is_the_node_layout() -> None:
     config = DetectorConfig()
-    cloud = deserialize_message(serialize_message(parking_slot_cloud(_scene(config), config, HEADER)), PointCloud2)
+    frame = VehicleFrame.from_detection(_scene(config), config)
+    cloud = deserialize_message(serialize_message(parking_slot_cloud(frame, HEADER)), PointCloud2)
     got, want = example.read_points(cloud), slot_points(cloud)
     assert got.dtype.names == want.dtype.names and len(got) == len(want) == 2
     for name in want.dtype.names:
@@ -57,7 +59,7 @@ def test_read_points_is_the_node_layout() -> None:
 ])
 def test_nearest_slot(origin_u: float, kind: int, centre: tuple[float, float]) -> None:
     config = DetectorConfig(geometry=GeometryConfig(origin_u=origin_u))
-    slot = example.nearest_slot(parking_slot_cloud(_scene(config), config, HEADER))
+    slot = example.nearest_slot(parking_slot_cloud(VehicleFrame.from_detection(_scene(config), config), HEADER))
     assert int(slot["kind"]) == kind
     assert (float(slot["x"]), float(slot["y"])) == pytest.approx(centre, abs=1e-5)
     assert example.describe(slot).startswith(example.KINDS[kind])
@@ -65,13 +67,14 @@ def test_nearest_slot(origin_u: float, kind: int, centre: tuple[float, float]) -
 
 def test_no_slot() -> None:
     empty = Detection(Junctions.empty(), Slots.empty(), (600, 600))
-    assert example.nearest_slot(parking_slot_cloud(empty, DetectorConfig(), HEADER)) is None
+    frame = VehicleFrame.from_detection(empty, DetectorConfig())
+    assert example.nearest_slot(parking_slot_cloud(frame, HEADER)) is None
 
 
 def test_the_example_runs_as_a_node(child_process, ros_node) -> None:
     """The file as a user runs it, in its own process, reading a cloud published over DDS."""
     config = DetectorConfig()
-    cloud = parking_slot_cloud(_scene(config), config, HEADER)
+    cloud = parking_slot_cloud(VehicleFrame.from_detection(_scene(config), config), HEADER)
     process = child_process([sys.executable, str(EXAMPLE), "--ros-args", "-r", "parking_slots:=/example_slots"],
                             stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=dict(os.environ))
     node, _ = ros_node("labcl_test_slot_publisher")

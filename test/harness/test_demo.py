@@ -14,6 +14,7 @@ from labcl_ros.detector import Detection
 from labcl_ros.harness.demo import Answer, DemoRun, score_answer
 from labcl_ros.ros.messages import junction_cloud, slot_markers
 from labcl_ros.structures import Junctions, Slots
+from labcl_ros.vehicle_frame import VehicleFrame
 
 
 def test_scoring_recovers_labels_through_the_node_messages() -> None:
@@ -33,7 +34,8 @@ def test_scoring_recovers_labels_through_the_node_messages() -> None:
     detection = Detection(truth.junctions, Slots(pairs[:, 0], pairs[:, 1], [0.9, 0.8], [0, 1], polygons),
                           (width, height))
     header = Header(stamp=Time(sec=3, nanosec=4), frame_id="base_link")
-    answer = Answer(junction_cloud(detection, config, header), slot_markers(detection, config, header), 10.25)
+    result = VehicleFrame.from_detection(detection, config)
+    answer = Answer(junction_cloud(result, header), slot_markers(result, header), 10.25)
     frame = Frame(0, 0, 3, 4, "avm", np.zeros((height, width, 3), np.uint8), "scene", label)
     score = score_answer(frame, answer, 10.0, config)
     assert (score.junctions, score.slots) == (4, 2)

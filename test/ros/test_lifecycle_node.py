@@ -38,6 +38,7 @@ from labcl_ros.model.network import LaBCLNet
 from labcl_ros.ros.lifecycle_node import LabclLifecycleNode
 from labcl_ros.ros.messages import cloud_points, junction_cloud
 from labcl_ros.ros.spinning import BackgroundSpin
+from labcl_ros.vehicle_frame import VehicleFrame
 
 
 def _load(name: str, file: str):
@@ -145,7 +146,7 @@ class Manager:
 
 def expected_junctions(detector: Detector, index: int, cloud: PointCloud2) -> np.ndarray:
     image = camera.frame_image(index, 160, 120)
-    return cloud_points(junction_cloud(detector.detect(image), TEST_CONFIG, cloud.header))
+    return cloud_points(junction_cloud(VehicleFrame.from_detection(detector.detect(image), TEST_CONFIG), cloud.header))
 
 
 def assert_same_points(got: PointCloud2, want: np.ndarray) -> None:

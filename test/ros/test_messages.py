@@ -23,6 +23,7 @@ from labcl_ros.ros.messages import (
     slot_pose_array,
 )
 from labcl_ros.structures import SHAPE_L, SHAPE_T, SLOT_PARALLEL, SLOT_PERPENDICULAR, Junctions, Slots
+from labcl_ros.vehicle_frame import VehicleFrame
 from labcl_ros.visualization import SLOT_COLOURS_BGR, draw_detection
 
 HEADER = Header(stamp=Time(sec=12, nanosec=345), frame_id="base_link")
@@ -39,7 +40,7 @@ def _detection() -> Detection:
 
 
 def test_junction_cloud_fields_and_values() -> None:
-    cloud = junction_cloud(_detection(), DetectorConfig(), HEADER)
+    cloud = junction_cloud(VehicleFrame.from_detection(_detection(), DetectorConfig()), HEADER)
     assert cloud.header == HEADER and cloud.height == 1 and cloud.width == 2
     assert [(f.name, f.datatype) for f in cloud.fields] == [
         ("x", PointField.FLOAT32), ("y", PointField.FLOAT32), ("z", PointField.FLOAT32),
@@ -59,23 +60,23 @@ def test_junction_cloud_fields_and_values() -> None:
 
 def test_geometry_parameters_move_the_points() -> None:
     config = DetectorConfig(geometry=GeometryConfig(metres_per_pixel=0.02, origin_u=210.0, origin_v=600.0))
-    points = cloud_points(junction_cloud(_detection(), config, HEADER))
+    points = cloud_points(junction_cloud(VehicleFrame.from_detection(_detection(), config), HEADER))
     np.testing.assert_allclose(points["x"], [6.0, 6.0], rtol=1e-6)
     np.testing.assert_allclose(points["y"], [0.0, -3.6], atol=1e-6)
 
 
 def test_empty_cloud() -> None:
     empty = Detection(Junctions.empty(), Slots.empty(), (600, 600))
-    cloud = junction_cloud(empty, DetectorConfig(), HEADER)
+    cloud = junction_cloud(VehicleFrame.from_detection(empty, DetectorConfig()), HEADER)
     assert cloud.width == 0 and len(cloud.data) == 0 and len(cloud.fields) == 8
     assert len(cloud_points(cloud)) == 0
-    markers = slot_markers(empty, DetectorConfig(), HEADER)
+    markers = slot_markers(VehicleFrame.from_detection(empty, DetectorConfig()), HEADER)
     assert [m.action for m in markers.markers] == [Marker.DELETEALL]
 
 
 def test_slot_markers() -> None:
-    markers = deserialize_message(serialize_message(slot_markers(_detection(), DetectorConfig(), HEADER)),
-                                  MarkerArray).markers
+    frame = VehicleFrame.from_detection(_detection(), DetectorConfig())
+    markers = deserialize_message(serialize_message(slot_markers(frame, HEADER)), MarkerArray).markers
     assert markers[0].action == Marker.DELETEALL
     slots = [m for m in markers if m.ns == "slots"]
     arrows = [m for m in markers if m.ns == "junctions"]
@@ -127,7 +128,7 @@ def test_parking_slot_cloud_fields_and_values() -> None:
     config = DetectorConfig(slots=SlotConfig(depth_perpendicular_m=4.8, depth_parallel_m=2.4))
     detection = _two_slots(config)
     assert detection.slots.pairs.tolist() == [[0, 1], [2, 3]]
-    cloud = parking_slot_cloud(detection, config, HEADER)
+    cloud = parking_slot_cloud(VehicleFrame.from_detection(detection, config), HEADER)
     assert cloud.header == HEADER and (cloud.height, cloud.width, cloud.is_bigendian) == (1, 2, False)
     assert [(f.name, f.offset, f.datatype, f.count) for f in cloud.fields] == [
         ("x", 0, PointField.FLOAT32, 1), ("y", 4, PointField.FLOAT32, 1), ("z", 8, PointField.FLOAT32, 1),
@@ -150,7 +151,7 @@ def test_parking_slot_cloud_fields_and_values() -> None:
     np.testing.assert_allclose(points["score"], [0.8, 0.7], rtol=1e-6)  # the weaker junction's
     assert points["junction_a"].tolist() == [0, 2] and points["junction_b"].tolist() == [1, 3]
     # The indices point into the junction cloud of the same detection, at the entrance ends.
-    junctions = cloud_points(junction_cloud(detection, config, HEADER))
+    junctions = cloud_points(junction_cloud(VehicleFrame.from_detection(detection, config), HEADER))
     for end in ("a", "b"):
         index = points[f"junction_{end}"]
         np.testing.assert_allclose(junctions["x"][index], points[f"{end}x"], atol=1e-6)
@@ -159,10 +160,10 @@ def test_parking_slot_cloud_fields_and_values() -> None:
 
 def test_slot_pose_array_matches_the_cloud() -> None:
     detection = _two_slots()
-    poses = deserialize_message(serialize_message(slot_pose_array(detection, DetectorConfig(), HEADER)),
-                                PoseArray)
+    frame = VehicleFrame.from_detection(detection, DetectorConfig())
+    poses = deserialize_message(serialize_message(slot_pose_array(frame, HEADER)), PoseArray)
     assert poses.header == HEADER and len(poses.poses) == 2
-    points = slot_points(parking_slot_cloud(detection, DetectorConfig(), HEADER))
+    points = slot_points(parking_slot_cloud(VehicleFrame.from_detection(detection, DetectorConfig()), HEADER))
     for pose, point in zip(poses.poses, points):
         assert (pose.position.x, pose.position.y, pose.position.z) == pytest.approx(
             (point["x"], point["y"], 0.0), abs=1e-6)
@@ -179,7 +180,7 @@ def test_slot_pose_array_matches_the_cloud() -> None:
 
 def test_geometry_parameters_move_the_slots() -> None:
     config = DetectorConfig(geometry=GeometryConfig(metres_per_pixel=0.02, origin_u=300.0, origin_v=600.0))
-    points = slot_points(parking_slot_cloud(_two_slots(config), config, HEADER))
+    points = slot_points(parking_slot_cloud(VehicleFrame.from_detection(_two_slots(config), config), HEADER))
     # Entrance 360 px ahead of the origin pixel at 0.02 m / px; the depths stay the configured ones.
     np.testing.assert_allclose([points["ax"][0], points["ay"][0]], [7.2, 1.8], rtol=1e-6)
     np.testing.assert_allclose(points["width"], [3.6, 6.0], rtol=1e-6)
@@ -191,9 +192,9 @@ def test_no_slot_gives_empty_messages() -> None:
     junctions = Junctions(x=[0.4], y=[0.4], direction=[0.0], shape=[SHAPE_T], score=[0.9])
     for detection in (Detection(Junctions.empty(), Slots.empty(), (600, 600)),
                       Detection(junctions, Slots.empty(), (600, 600))):
-        cloud = parking_slot_cloud(detection, DetectorConfig(), HEADER)
+        cloud = parking_slot_cloud(VehicleFrame.from_detection(detection, DetectorConfig()), HEADER)
         assert cloud.header == HEADER and cloud.width == 0 and cloud.height == 1 and len(cloud.data) == 0
         assert len(cloud.fields) == 14 and cloud.point_step == 56
         assert len(slot_points(cloud)) == 0
-        poses = slot_pose_array(detection, DetectorConfig(), HEADER)
+        poses = slot_pose_array(VehicleFrame.from_detection(detection, DetectorConfig()), HEADER)
         assert poses.header == HEADER and len(poses.poses) == 0

@@ -32,7 +32,7 @@ from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 from visualization_msgs.msg import Marker, MarkerArray
 
 from labcl_ros.config import DecodeConfig, DetectorConfig
-from labcl_ros.detector import Detection, Detector, DeviceError, image_slots, vehicle_slots
+from labcl_ros.detector import Detection, Detector, DeviceError, image_slots
 from labcl_ros.imaging import SUPPORTED_ENCODINGS, decode_compressed, decode_raw, encode_compressed
 from labcl_ros.model.checkpoint import CheckpointError
 from labcl_ros.ros.diagnostics import StatisticsSnapshot
@@ -40,6 +40,7 @@ from labcl_ros.ros.messages import cloud_points, junction_cloud, slot_markers, s
 from labcl_ros.ros.node import LabclNode
 from labcl_ros.ros.spinning import BackgroundSpin
 from labcl_ros.structures import SHAPE_L, SHAPE_T, SLOT_PARALLEL, SLOT_PERPENDICULAR, Junctions, Slots
+from labcl_ros.vehicle_frame import VehicleFrame
 from labcl_ros.visualization import draw_detection
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -164,7 +165,7 @@ def check_answer(harness: Harness, stamp: tuple[int, int], image_bgr: np.ndarray
     assert (cloud.header.stamp.sec, cloud.header.stamp.nanosec) == stamp and cloud.header.frame_id == "base_link"
     assert [f.name for f in cloud.fields] == ["x", "y", "z", "yaw", "score", "shape", "u", "v"]
     got = cloud_points(cloud)
-    want = cloud_points(junction_cloud(expected, TEST_CONFIG, cloud.header))
+    want = cloud_points(junction_cloud(VehicleFrame.from_detection(expected, TEST_CONFIG), cloud.header))
     assert len(got) == len(want)
     for name in want.dtype.names:
         np.testing.assert_allclose(got[name], want[name], rtol=1e-5, atol=1e-5, err_msg=name)
@@ -174,7 +175,7 @@ def check_answer(harness: Harness, stamp: tuple[int, int], image_bgr: np.ndarray
     np.testing.assert_allclose(got["y"], (width / 2 - got["u"]) * 10 / 600, rtol=1e-4, atol=1e-4)
 
     assert markers.markers[0].action == Marker.DELETEALL
-    want_markers = slot_markers(expected, TEST_CONFIG, cloud.header).markers
+    want_markers = slot_markers(VehicleFrame.from_detection(expected, TEST_CONFIG), cloud.header).markers
     assert [(m.ns, m.id, m.type) for m in markers.markers] == [(m.ns, m.id, m.type) for m in want_markers]
     assert all(m.header.frame_id == "base_link" and m.header.stamp == cloud.header.stamp for m in markers.markers)
     for got_marker, want_marker in zip(markers.markers[1:], want_markers[1:]):
@@ -197,7 +198,7 @@ def check_planner_slots(cloud: PointCloud2, poses: PoseArray, expected: Detectio
     slots in the same order, with the input stamp and the configured frame."""
     assert cloud.header == header and poses.header == header
     points = slot_points(cloud)
-    geometry = vehicle_slots(expected, config)
+    geometry = VehicleFrame.from_detection(expected, config).slots
     slots = expected.slots
     assert len(points) == len(poses.poses) == len(slots)
     np.testing.assert_allclose(np.stack([points["x"], points["y"]], axis=1), geometry.centre, atol=1e-5)
@@ -345,10 +346,10 @@ def test_only_the_newest_frame_is_kept_while_the_model_is_busy(harness_factory) 
     release, busy = threading.Event(), threading.Event()
     detect = harness.node.detector.detect
 
-    def slow_detect(image):
+    def slow_detect(image, config=None):
         busy.set()
         release.wait(DEADLINE_S)
-        return detect(image)
+        return detect(image, config)
 
     harness.node.detector.detect = slow_detect
     frames = [camera.frame_message(k, 64, 48, "bgr8", 0, None) for k in range(6)]
@@ -513,7 +514,8 @@ def test_known_slot_values_in_metres_and_pixels_through_dds(harness_factory) -> 
                           shape=[SHAPE_T, SHAPE_L], score=[0.9, 0.75])
     slots = Slots(a=[0], b=[1], score=[0.75], kind=[SLOT_PERPENDICULAR],
                   polygon=[[[0.35, 0.5], [0.65, 0.5], [0.65, 0.8], [0.35, 0.8]]])
-    harness.node.detector.detect = lambda image: Detection(junctions, slots, (image.shape[1], image.shape[0]))
+    harness.node.detector.detect = lambda image, config=None: Detection(junctions, slots,
+                                                                         (image.shape[1], image.shape[0]))
     publisher = harness.publisher(Image, "image")
     cloud = harness.send(publisher, camera.frame_message(0, 600, 600, "bgr8", 0, None))
     points = cloud_points(cloud)
@@ -541,7 +543,7 @@ def test_planner_slots_of_a_known_scene_through_dds(harness_factory) -> None:
                           shape=[SHAPE_T, SHAPE_T, SHAPE_T, SHAPE_L], score=[0.9, 0.8, 0.7, 0.95])
     found: list[Detection] = []
 
-    def detect(image: np.ndarray) -> Detection:  # the Detector's slot rules on known junctions
+    def detect(image: np.ndarray, config=None) -> Detection:  # the Detector's slot rules on known junctions
         size = (image.shape[1], image.shape[0])
         found.append(Detection(junctions, image_slots(junctions, size, harness.node.detector.config), size))
         return found[-1]
@@ -583,7 +585,8 @@ def test_planner_slots_of_a_known_scene_through_dds(harness_factory) -> None:
 def test_a_frame_without_slots_gives_empty_planner_messages(harness_factory) -> None:
     harness = harness_factory(qos_reliability="reliable", publish_debug_image=False)
     lone = Junctions(x=[0.4], y=[0.4], direction=[0.0], shape=[SHAPE_T], score=[0.9])
-    harness.node.detector.detect = lambda image: Detection(lone, Slots.empty(), (image.shape[1], image.shape[0]))
+    harness.node.detector.detect = lambda image, config=None: Detection(lone, Slots.empty(),
+                                                                         (image.shape[1], image.shape[0]))
     publisher = harness.publisher(Image, "image")
     harness.send(publisher, camera.frame_message(0, 160, 120, "bgr8", 0, None))
     stamp = (100, 12345)

@@ -54,7 +54,7 @@ def _by_stamp(path: Path) -> dict[str, dict[int, object]]:
     with AnyReader([path]) as reader:
         for connection, _, raw in reader.messages():
             message = reader.deserialize(raw, connection.msgtype)
-            header = message.markers[0].header if connection.topic == "/slots" else message.header
+            header = message.markers[0].header if connection.topic.endswith("/slots") else message.header
             stamp = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
             topics.setdefault(connection.topic, {})[stamp] = _plain(message)
     return topics

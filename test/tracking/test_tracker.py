@@ -156,14 +156,24 @@ def test_weak_detections_too_rarely_are_never_confirmed():
     assert all(len(r.tracks.frame) == 0 for r in results)
 
 
-def test_a_cut_resets_the_tracks_and_ids_are_never_reused():
+def _shifted(frame, offset_m: float):
+    """The frame's detections moved along the aisle: another stretch of the same kind of rows."""
+    junctions = frame.detection.junctions
+    moved = dataclasses.replace(junctions, y=junctions.y - offset_m / (600 * CONFIG.geometry.metres_per_pixel))
+    return dataclasses.replace(frame, detection=dataclasses.replace(frame.detection, junctions=moved))
+
+
+def _known(k: int) -> Motion:
+    return Motion(np.array([0.3, 0.0, 0.0]) if k else None, "odometry")
+
+
+def test_a_cut_to_another_place_resets_the_tracks_and_ids_are_never_reused():
     frames = scene.drive(20, np.random.default_rng(4), recall=1.0, false_rate=0.0)
     cut_at = 10
+    frames[cut_at:] = [_shifted(f, scene.SPACING / 2) for f in frames[cut_at:]]  # half a slot along: elsewhere
 
     def motion(k: int) -> Motion:
-        if k == cut_at:
-            return Motion(None, "", cut=True, reason="image: jump")
-        return Motion(np.array([0.3, 0.0, 0.0]) if k else None, "odometry")
+        return Motion(None, "", cut=True, reason="image: jump") if k == cut_at else _known(k)
 
     pipeline, results = _run(frames, motion_of=motion)
     before = set().union(*(r.tracks.junctions.track_id.tolist() for r in results[:cut_at]))
@@ -173,28 +183,48 @@ def test_a_cut_resets_the_tracks_and_ids_are_never_reused():
     assert pipeline.tracker.resets == 1
 
 
+def test_a_cut_the_junctions_contradict_is_no_cut():
+    frames = scene.drive(20, np.random.default_rng(4), recall=1.0, false_rate=0.0, weak_share=0.0)
+
+    def motion(k: int) -> Motion:
+        return Motion(None, "", cut=True, reason="image: low confidence") if k == 10 else _known(k)
+
+    pipeline, results = _run(frames, motion_of=motion)
+    assert not any(r.tracks.reset for r in results) and pipeline.tracker.recovered == 1
+    ids = [set(r.tracks.junctions.track_id.tolist()) for r in results]
+    assert ids[9] & ids[10]  # the same tracks go on
+
+
+def test_the_junctions_correct_a_wrong_motion():
+    frames = scene.drive(30, np.random.default_rng(10), recall=1.0, false_rate=0.0, weak_share=0.0)
+
+    def motion(k: int) -> Motion:  # the odometry says 0.5 m where the car drove 0.3 m
+        return Motion(np.array([0.5, 0.0, 0.0]) if k else None, "odometry")
+
+    pipeline, results = _run(frames, motion_of=motion)
+    for frame, result in zip(frames[3:], results[3:]):
+        assert (_world_id_of(frame, result.tracks.frame.xy) >= 0).all()
+    assert pipeline.tracker.corrected >= 25
+    _, uncorrected = _run(frames, TrackingConfig(motion_source="odometry", correction_m=0.0), motion)
+    assert any((_world_id_of(f, r.tracks.frame.xy) < 0).any() for f, r in zip(frames, uncorrected))
+
+
 def test_unknown_motion_coasts_on_the_last_velocity_then_resets():
     frames = scene.drive(20, np.random.default_rng(5), recall=1.0, false_rate=0.0, weak_share=0.0)
     tracking = TrackingConfig(motion_source="odometry", unknown_motion_s=0.25)
+    unseen = range(8, 12)  # nothing detected: black frames, say
+    for k in unseen:
+        frames[k] = _single_junction_frames([None])[0]
+        frames[k] = dataclasses.replace(frames[k], stamp_ns=int(k * 1e8))
 
     def motion(k: int) -> Motion:
-        if 8 <= k < 10:  # 0.2 s without motion, under unknown_motion_s
-            return Motion(None, "", reason="odometry_late")
-        return Motion(np.array([0.3, 0.0, 0.0]) if k else None, "odometry")
+        return Motion(None, "", reason="odometry_late") if k in unseen else _known(k)
 
     _, results = _run(frames, tracking, motion)
-    assert not any(r.tracks.reset for r in results)
-    carried = results[9].tracks.frame.xy  # carried by the last velocity: still on the junctions
-    assert len(carried) and (_world_id_of(frames[9], carried) >= 0).all()
-    frames_late = scene.drive(20, np.random.default_rng(5), recall=1.0, false_rate=0.0, weak_share=0.0)
-
-    def long_gap(k: int) -> Motion:
-        if 8 <= k < 12:
-            return Motion(None, "", reason="odometry_late")
-        return Motion(np.array([0.3, 0.0, 0.0]) if k else None, "odometry")
-
-    _, results = _run(frames_late, tracking, long_gap)
-    assert any(r.tracks.reset for r in results[8:12])
+    assert not any(r.tracks.reset for r in results[:10])
+    carried = results[9].tracks.frame.xy  # carried by the last velocity: still over the junctions
+    assert len(carried) and (_world_id_of(frames[7], carried + [0.6, 0.0]) >= 0).all()
+    assert results[10].tracks.reset  # 0.3 s without a motion: started again
 
 
 def test_time_running_backwards_resets():
