@@ -33,6 +33,7 @@ from labcl_ros.harness.stages import (
     detector_stages,
     message_building,
 )
+from labcl_ros.harness.tracking import MAX_NODE_FRAMES, drive_frames, node_tracking_stages
 from labcl_ros.model.checkpoint import load_checkpoint
 from labcl_ros.model.network import InferenceNet, ModelConfig
 from labcl_ros.ros.fastdds import large_shm_profile
@@ -44,6 +45,7 @@ SLOT_RULE_COUNTS = tuple(range(1, 31))
 PAPER_RESNET50_512_MS = 9.16
 ISSUE_TARGETS = {"node_fps": 30.0, "forward_vs_matmul_bound": 1.3, "node_added_median_ms": 2.0,
                  "train_speedup": 2.5}
+NODE_TRACKING = ("on", "off", "both")
 PRELIMINARY = "timings on a shared machine; rerun on a quiet one for final figures"
 
 
@@ -71,6 +73,7 @@ class InferenceBenchOptions:
     image: str | None = None  # a BGR image file; None: a synthetic 600 x 600 scene
     ablation: bool = False
     node: bool = False
+    node_tracking: str = "both"  # one of NODE_TRACKING: the node's runs, tracking on, off or both
     fastdds_profile: Path | None = field(default_factory=large_shm_profile)
     node_rate: float = 30.0
 
@@ -146,20 +149,38 @@ def run_inference_bench(options: InferenceBenchOptions) -> dict[str, Any]:
         rules = compare_rules(RULE_JUNCTION_COUNTS, config.grid_size, options.runs, options.warmup)
         slot_rules = compare_slot_rules(SLOT_RULE_COUNTS, options.runs, options.warmup)
         ablation_rows = ablation(detector, network, image, options.runs, options.warmup) if options.ablation else None
+        from labcl_ros.harness.image_motion import timing_frames  # it imports bench_image from here
+
+        # A drive (or the given image moved along), for the tracker to see the car move.
+        count = min(MAX_NODE_FRAMES, max(2, options.warmup + options.runs))
+        frames = (drive_frames(count, options.node_rate) if options.image is None
+                  else timing_frames(image, count))
+        tracking = node_tracking_stages(detector, frames, options.node_rate, options.runs, options.warmup)
         if options.node and not node_available():
             raise BenchError("--node is not available: the perception node (labcl_ros.tools.node) is not in this "
                              "installation")
-        node = (node_latency(choice.checkpoint, image, options.encoding, backend, options.runs, options.warmup,
-                             options.node_rate, threads, options.fastdds_profile, Path(folder) if throwaway else None)
-                if options.node else None)
+        modes = {"on": (True,), "off": (False,), "both": (True, False)}[options.node_tracking] if options.node else ()
+        node_runs = {("on" if enabled else "off"): node_latency(
+            choice.checkpoint, frames, options.encoding, backend, options.runs, options.warmup, options.node_rate,
+            threads, options.fastdds_profile, Path(folder) if throwaway else None, tracking=enabled)
+            for enabled in modes}
     junctions = len(detector.detect(image).junctions)
-    if node is not None:
-        # What the node adds over converting and detecting in this process; both sides ran on the
-        # same cores, the node's in another process, so on a busy machine this is rough.
+    node = None
+    if node_runs:
+        # What the node adds over the same work in this process (conversion, detection, and with
+        # tracking on the motion estimate and the tracker); both sides ran on the same cores, the
+        # node's in another process, so on a busy machine this is rough.
         in_process = stages["image_conversion"].median_ms + stages["detect"].median_ms
-        node["added_over_detector_median_ms"] = (node["closed_loop_ms"]["median_ms"] - in_process
-                                                 if node["backend"] == backend else None)
-        node["targets"] = {"fps": ISSUE_TARGETS["node_fps"], "added_median_ms": ISSUE_TARGETS["node_added_median_ms"]}
+        tracked = stages["image_conversion"].median_ms + sum(
+            tracking["stages_ms"][name]["median_ms"] for name in ("detect_candidates", "motion", "tracking"))
+        for mode, run in node_runs.items():
+            run["added_over_detector_median_ms"] = (
+                run["closed_loop_ms"]["median_ms"] - (tracked if mode == "on" else in_process)
+                if run["backend"] == backend else None)
+            run["targets"] = {"fps": ISSUE_TARGETS["node_fps"],
+                              "added_median_ms": ISSUE_TARGETS["node_added_median_ms"]}
+        # The first run's figures at the top (tracking on, as the node runs by default), every run's by mode.
+        node = {**next(iter(node_runs.values())), "by_tracking": node_runs}
     best_batch = max(fps, key=fps.get)
     matmul_precision = options.torch_options.precision if backend == "torch" else "fp32"
     report = {
@@ -177,6 +198,7 @@ def run_inference_bench(options: InferenceBenchOptions) -> dict[str, Any]:
                   "junctions_found": junctions},
         "stages_ms": {name: timing.as_dict() for name, timing in stages.items()},
         "message_building_ms": messages.as_dict() if isinstance(messages, Timing) else messages,
+        "tracking_stages": tracking,
         "fps": {"batch_1": 1e3 / stages["detect"].median_ms, "by_batch": {str(k): v for k, v in fps.items()},
                 "best_batch": best_batch, "best_batch_fps": fps[best_batch]},
         "forward_vs_matmul_bound": {

@@ -1,5 +1,6 @@
 """End to end through the real `labcl_node` process (`labcl_bench --node`): a frame published over
-DDS on this host to its junctions and slots received back, closed loop and at a camera's rate."""
+DDS on this host to its junctions and slots (and with tracking on, its track junctions and slots)
+received back, closed loop and at a camera's rate."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import os
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +26,7 @@ NODE_NAMESPACE = "/labcl_bench"
 NODE_START_TIMEOUT_S = 120.0
 NODE_ANSWER_TIMEOUT_S = 60.0  # per frame, on a busy machine; each wait ends with the answer
 STOP_TIMEOUT_S = 10.0
+NS = 1_000_000_000
 
 
 class NodeLatencyError(RuntimeError):
@@ -40,12 +43,15 @@ def node_backend_parameter() -> bool:
     return "backend" in PARAMETERS_BY_NAME
 
 
-def node_latency(checkpoint: Path, image: np.ndarray, encoding: str, backend: str, runs: int, warmup: int,
-                 rate_hz: float, threads: int, profile: Path | None = None,
-                 export_cache: Path | None = None) -> dict[str, Any]:
+def node_latency(checkpoint: Path, frames: Sequence[np.ndarray], encoding: str, backend: str, runs: int, warmup: int,
+                 rate_hz: float, threads: int, profile: Path | None = None, export_cache: Path | None = None,
+                 tracking: bool = True) -> dict[str, Any]:
     """End to end through the real `labcl_node` in its own process: a frame published
-    (reliable, over DDS on this host) to its junctions and slots received back.
+    (reliable, over DDS on this host) to its outputs received back: junctions and slots, and
+    with `tracking` (the node's default) its track junctions and slots too.
 
+    `frames` are sent in turn, over and over, stamped at `rate_hz` (a drive, so that the
+    tracker sees the car move; the image motion sees a cut where the sequence starts again).
     Closed loop first (the next frame goes out when the last one is answered: pure latency),
     then open loop at `rate_hz` (camera-like: how many frames are answered, and how late).
     Topics live under /labcl_bench, so a live node in the same ROS domain is never fed. Both
@@ -60,21 +66,22 @@ def node_latency(checkpoint: Path, image: np.ndarray, encoding: str, backend: st
 
     from labcl_ros.ros.spinning import BackgroundSpin
 
-    topics = {name: f"{NODE_NAMESPACE}/{name}" for name in ("image", "junctions", "slots", "diagnostics")}
+    answers = ("junctions", "slots", *(("tracks/junctions", "tracks/slots") if tracking else ()))
+    topics = {name: f"{NODE_NAMESPACE}/{name}" for name in ("image", "odom", "diagnostics", *answers)}
     transport = profile_environment(profile)
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), **transport)
     if export_cache is not None:
         env[CACHE_DIR_ENV] = str(export_cache)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     # Reliable, as this publisher: following it would resubscribe once, losing a frame if mid-run.
-    parameters = {"model_path": checkpoint, "device": "cpu", "qos_reliability": "reliable"}
+    parameters = {"model_path": checkpoint, "device": "cpu", "qos_reliability": "reliable",
+                  "tracking.enabled": tracking}
     if node_backend_parameter():
         parameters["backend"] = backend
     elif backend != "torch":
         LOG.warning("labcl_node has no 'backend' parameter: it runs the torch backend")
         backend = "torch"
-    remaps = {"image": topics["image"], "junctions": topics["junctions"], "slots": topics["slots"],
-              "/diagnostics": topics["diagnostics"]}
+    remaps = {**{name: topics[name] for name in ("image", "odom", *answers)}, "/diagnostics": topics["diagnostics"]}
     context = rclpy.Context()
     saved = {name: os.environ.get(name) for name in transport}
     os.environ.update(transport)
@@ -93,28 +100,36 @@ def node_latency(checkpoint: Path, image: np.ndarray, encoding: str, backend: st
     def on_output(message: PointCloud2 | MarkerArray) -> None:
         stamp = message.header.stamp if isinstance(message, PointCloud2) else message.markers[0].header.stamp
         with lock:
-            answered.setdefault(stamp.sec, []).append(time.perf_counter())
+            answered.setdefault(stamp.sec * NS + stamp.nanosec, []).append(time.perf_counter())
             lock.notify_all()
 
     qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
     publisher = node.create_publisher(Image, topics["image"], QoSProfile(depth=1,
                                                                          reliability=ReliabilityPolicy.RELIABLE))
-    node.create_subscription(PointCloud2, topics["junctions"], on_output, qos)
-    node.create_subscription(MarkerArray, topics["slots"], on_output, qos)
+    for name in answers:
+        node.create_subscription(PointCloud2 if name.endswith("junctions") else MarkerArray, topics[name], on_output,
+                                 qos)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     spinner = BackgroundSpin(executor).start()
-    raw = RawImage.from_bgr(image, encoding)
+    raws = [RawImage.from_bgr(image, encoding) for image in frames]
     sent: dict[int, float] = {}
 
+    def stamp_ns(index: int) -> int:
+        return round(index * NS / rate_hz)
+
     def publish(index: int) -> None:
+        raw = raws[index % len(raws)]
         message = Image(height=raw.height, width=raw.width, encoding=raw.encoding, step=raw.step, data=raw.data)
-        message.header.stamp.sec = index
+        message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp_ns(index), NS)
         sent[index] = time.perf_counter()
         publisher.publish(message)
 
     def complete(index: int) -> bool:
-        return len(answered.get(index, ())) >= 2  # junctions and slots
+        return len(answered.get(stamp_ns(index), ())) >= len(answers)
+
+    def latency(index: int) -> float:
+        return max(answered[stamp_ns(index)]) - sent[index]
 
     # The node's log lives only as long as the measurement: it is read only for an error at start.
     with tempfile.TemporaryDirectory(prefix="labcl_bench_node_") as logs:
@@ -142,7 +157,7 @@ def node_latency(checkpoint: Path, image: np.ndarray, encoding: str, backend: st
                         raise NodeLatencyError(f"labcl_node did not answer frame {index} within "
                                                f"{NODE_ANSWER_TIMEOUT_S} s")
                 if index > warmup:
-                    closed.append(max(answered[index]) - sent[index])
+                    closed.append(latency(index))
             first = warmup + runs + 1
             period = 1.0 / rate_hz
             start = time.perf_counter()
@@ -153,7 +168,7 @@ def node_latency(checkpoint: Path, image: np.ndarray, encoding: str, backend: st
             with lock:
                 lock.wait_for(lambda: complete(first + runs - 1), NODE_ANSWER_TIMEOUT_S)
                 finished = time.perf_counter()
-                open_loop = [max(answered[i]) - sent[i] for i in range(first, first + runs) if complete(i)]
+                open_loop = [latency(i) for i in range(first, first + runs) if complete(i)]
         finally:
             process.stop(timeout=STOP_TIMEOUT_S)
             spinner.stop()
@@ -166,7 +181,10 @@ def node_latency(checkpoint: Path, image: np.ndarray, encoding: str, backend: st
         "open_loop": {"rate_hz": rate_hz, "sent": runs, "answered": len(open_loop),
                       "answered_per_second": len(open_loop) / (finished - start),
                       **({"latency_ms": Timing.of(open_loop).as_dict()} if open_loop else {})},
-        "image": f"{raw.width} x {raw.height} {raw.encoding}, reliable",
+        "image": f"{raws[0].width} x {raws[0].height} {raws[0].encoding}, reliable",
+        "frames": len(raws),
+        "tracking": tracking,
+        "answers": list(answers),
         "backend": backend,
         "fastdds_profile": str(profile) if transport else "Fast DDS defaults",
     }

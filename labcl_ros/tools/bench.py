@@ -5,6 +5,7 @@
   labcl_bench --config config/train_ps2.yaml   the architecture of a training config
   labcl_bench --backbone resnet50 --input-size 512
   labcl_bench --image-motion --psdet ../shared/psdet   image ego-motion methods on real drives
+  labcl_bench --tracking                       the tracker alone on a synthetic drive
 
 Prints per-stage latency (median and 95th percentile after a warm-up), frames per second at
 batch 1 and the best replay batch, peak resident memory, parameters and FLOPs of the inference
@@ -13,6 +14,11 @@ FLOPs take at that rate, and decoding and the slot rules against the per-pair Py
 `--json FILE` writes the same figures; `--ablation` times each CPU option of the torch backend.
 `--image-motion` instead compares the image ego-motion methods of `labcl_ros.tracking` against
 the label-aligned motion of consecutive PSDet strips, with their time per frame on one core.
+The stage table includes the node's tracking work (detection down to the candidate threshold,
+the image motion estimate, the tracker, the track messages) on a synthetic drive; `--node` runs
+the node with tracking on and off (`--node-tracking`). `--tracking` instead times the tracker
+alone (Tracker.update, and TrackingPipeline.step without the detector on odometry and on image
+motion) on a synthetic drive's detections, by the number of live tracks.
 Speed does not depend on the weights, so random weights time the same as trained ones.
 """
 
@@ -32,12 +38,14 @@ from labcl_ros.config import ConfigError
 from labcl_ros.detector import DeviceError
 from labcl_ros.harness.image_motion import ImageMotionBenchError, run_image_motion_bench
 from labcl_ros.harness.inference import (
+    NODE_TRACKING,
     BenchError,
     InferenceBenchOptions,
     run_inference_bench,
     run_training_bench,
 )
 from labcl_ros.harness.node_latency import NodeLatencyError
+from labcl_ros.harness.tracking import MAX_NODE_FRAMES, TrackingBenchError, TrackingBenchOptions, run_tracking_bench
 from labcl_ros.imaging import SUPPORTED_ENCODINGS
 from labcl_ros.model.checkpoint import CheckpointError
 from labcl_ros.ros.fastdds import large_shm_profile
@@ -53,7 +61,18 @@ def inference_options(args: argparse.Namespace) -> InferenceBenchOptions:
         torch_options=TorchOptions(fuse_batchnorm=not args.no_fuse_bn, channels_last=not args.no_channels_last,
                                    precision=args.precision),
         batch_sizes=args.batch_sizes, encoding=args.encoding, image=args.image, ablation=args.ablation,
-        node=args.node, fastdds_profile=args.fastdds_profile, node_rate=args.node_rate)
+        node=args.node, node_tracking=args.node_tracking, fastdds_profile=args.fastdds_profile,
+        node_rate=args.node_rate)
+
+
+def tracking_options(args: argparse.Namespace) -> TrackingBenchOptions:
+    frames = args.tracking_frames
+    return TrackingBenchOptions(frames=frames, image_frames=min(frames, MAX_NODE_FRAMES),
+                                warmup=min(args.warmup, frames - 1))
+
+
+def _timing_row(name: str, timing: dict[str, float], width: int = 28) -> str:
+    return f"{name:{width}s} {timing['median_ms']:10.3f} {timing['p95_ms']:10.3f} {timing['min_ms']:10.3f}"
 
 
 def format_train(report: dict[str, Any]) -> str:
@@ -92,9 +111,19 @@ def format_report(report: dict[str, Any]) -> str:
     messages = report["message_building_ms"]
     rows = {**stages, **({"message_building": messages} if isinstance(messages, dict) else {})}
     for name, timing in rows.items():
-        lines.append(f"{name:28s} {timing['median_ms']:10.3f} {timing['p95_ms']:10.3f} {timing['min_ms']:10.3f}")
+        lines.append(_timing_row(name, timing))
     if not isinstance(messages, dict):
         lines.append(f"message_building             {messages}")
+    tracking = report["tracking_stages"]
+    sources = ", ".join(f"{k} {v}" for k, v in tracking["motion_from"].items())
+    lines.append(f"with tracking (the node's default), over {tracking['frames']} frames in turn: motion from "
+                 f"{sources}; live tracks {tracking['live_tracks']['median']:.0f} at the median, "
+                 f"{tracking['resets']} resets")
+    for name, timing in tracking["stages_ms"].items():
+        lines.append(_timing_row(f"  {name}", timing))
+    track_messages = tracking["track_messages_ms"]
+    lines.append(_timing_row("  track_message_building", track_messages) if isinstance(track_messages, dict)
+                 else f"  track_message_building     {track_messages}")
     fps, bound = report["fps"], report["forward_vs_matmul_bound"]
     by_batch = ", ".join(f"{k}: {v:.1f}" for k, v in fps["by_batch"].items())
     lines += [
@@ -131,21 +160,22 @@ def format_report(report: dict[str, Any]) -> str:
     if isinstance(node, str):
         lines += ["", f"node      {node}"]
     else:
-        closed, open_loop = node["closed_loop_ms"], node["open_loop"]
-        lines += [
-            "",
-            f"node      {node['image']}, {node['backend']} backend, published to junctions and slots received "
-            f"(Fast DDS profile: {node['fastdds_profile']}):",
-            f"          closed loop {closed['median_ms']:.2f} ms median, {closed['p95_ms']:.2f} ms p95 "
-            f"({node['closed_loop_fps']:.1f} frames per second; target >= {node['targets']['fps']:.0f})",
-            f"          open loop at {open_loop['rate_hz']:.0f} Hz: {open_loop['answered']} of {open_loop['sent']} "
-            f"answered, {open_loop['answered_per_second']:.1f} per second"
-            + (f", {open_loop['latency_ms']['median_ms']:.2f} ms median" if "latency_ms" in open_loop else ""),
-            "          added over conversion + Detector.detect here: "
-            + (f"{node['added_over_detector_median_ms']:.2f} ms median" if node["added_over_detector_median_ms"]
-               is not None else f"not compared (the node ran the {node['backend']} backend)")
-            + f" (target <= {node['targets']['added_median_ms']:.0f})",
-        ]
+        lines += ["", f"node      {node['image']}, {node['frames']} frames in turn, {node['backend']} backend, "
+                      f"published to its outputs received (Fast DDS profile: {node['fastdds_profile']}):"]
+        for mode, run in node["by_tracking"].items():
+            closed, open_loop = run["closed_loop_ms"], run["open_loop"]
+            lines += [
+                f"  tracking {mode:3s} ({', '.join(run['answers'])}):",
+                f"          closed loop {closed['median_ms']:.2f} ms median, {closed['p95_ms']:.2f} ms p95 "
+                f"({run['closed_loop_fps']:.1f} frames per second; target >= {run['targets']['fps']:.0f})",
+                f"          open loop at {open_loop['rate_hz']:.0f} Hz: {open_loop['answered']} of {open_loop['sent']} "
+                f"answered, {open_loop['answered_per_second']:.1f} per second"
+                + (f", {open_loop['latency_ms']['median_ms']:.2f} ms median" if "latency_ms" in open_loop else ""),
+                "          added over the same stages in this process: "
+                + (f"{run['added_over_detector_median_ms']:.2f} ms median" if run["added_over_detector_median_ms"]
+                   is not None else f"not compared (the node ran the {run['backend']} backend)")
+                + f" (target <= {run['targets']['added_median_ms']:.0f})",
+            ]
     if "paper_rtx4090_ms" in report:
         paper = report["paper_rtx4090_ms"]
         lines.append(f"paper     ResNet-50 at 512 px: {paper['paper']} ms on an RTX 4090; "
@@ -190,6 +220,54 @@ def format_image_motion(report: dict[str, Any]) -> str:
                   "flag: the share refused of the continuous pairs, of the cuts the labels show, and of jumps "
                   "to another drive (a strip of one drive, then one of another); ms: median update() time on a "
                   "strip and on a 600 x 600 view"]
+    return "\n".join(lines)
+
+
+def format_tracking(report: dict[str, Any]) -> str:
+    machine, stream, tracker = report["machine"], report["stream"], report["tracker"]
+    found = stream["detections_per_frame"]
+    stand_in = stream["stand_in"]
+    targets = report["targets"]
+    lines = [
+        f"{PROG} --tracking (target: the tracker <= {targets['tracker_ms']:.0f} ms at {targets['tracks']} tracks)",
+        f"machine   {machine['cpu']}, OpenCV {machine['opencv']} on {machine['opencv_threads']} thread, "
+        f"numpy {machine['numpy']}",
+        f"stream    synthetic drive (seed {stream['seed']}), {stream['drive_frames']} frames at "
+        f"{stream['rate_hz']:g} Hz, {stream['speed_m_s']:g} m/s; its labels as detections: recall "
+        f"{stand_in['recall']:g}, "
+        f"{stand_in['false_per_frame']:g} false a frame, {stand_in['scatter_px']:g} px scatter, "
+        f"{stand_in['weak_share']:g} under the threshold; {found['median']:.0f} junctions a frame "
+        f"({found['min']} to {found['max']}); {stream['warmup']} frames of warm-up",
+        "",
+        f"{'per call':44s} {'median ms':>10s} {'p95 ms':>10s} {'min ms':>10s} {'calls':>6s} {'live tracks':>12s}",
+    ]
+
+    def row(name: str, timing: dict[str, float], live: str) -> str:
+        return f"{_timing_row(name, timing, 44)} {timing['runs']:6d} {live:>12s}"
+
+    def spread(live: dict[str, float]) -> str:
+        return f"{live['median']:.0f} ({live['min']}-{live['max']})"
+
+    lines.append(row("Tracker.update", tracker["update_ms"], spread(tracker["live_tracks"])))
+    for band, timing in tracker["by_live_tracks"].items():
+        lines.append(row(f"  with {band} live tracks", timing, f"{timing['median_tracks']:.0f}"))
+    for key in ("pipeline_odometry", "pipeline_image"):
+        run = report[key]
+        lines.append(row(f"TrackingPipeline.step, {run['motion_source']} motion", run["step_ms"],
+                         spread(run["live_tracks"])))
+        for name, timing in run["stages_ms"].items():
+            lines.append(row(f"  {name}" + (" (600 x 600 view)" if name == "motion" and key == "pipeline_image"
+                                            else ""), timing, ""))
+    messages = report["track_messages_ms"]
+    lines.append(row("track messages (4, as the node builds them)", messages, "")
+                 if isinstance(messages, dict) else f"track messages                               {messages}")
+    sources = "; ".join(f"{report[key]['motion_source']} run: " + ", ".join(
+        f"{name} {count}" for name, count in report[key]["motion_from"].items())
+        for key in ("pipeline_odometry", "pipeline_image"))
+    lines += ["", f"motion per frame from: {sources}",
+              "live tracks: junction and slot tracks held after the call (every state); motion: "
+                  "TrackingPipeline's own timing of the ego-motion estimate, tracking: of the association, "
+                  "fusion and track upkeep"]
     return "\n".join(lines)
 
 
@@ -240,6 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--fastdds-profile", type=Path, default=large_shm_profile(),
                         help="Fast DDS profile of both processes with --node (default: config/fastdds_large_shm.xml, "
                              "as the launch file runs the node); 'none' for Fast DDS's defaults")
+    parser.add_argument("--node-tracking", choices=NODE_TRACKING, default="both",
+                        help="run the node with tracking on, off, or both, one after the other (default both)")
     parser.add_argument("--node-rate", type=float, default=30.0,
                         help="frame rate of the open-loop part of --node (default 30 Hz, the issue's target)")
     parser.add_argument("--train", action="store_true",
@@ -257,6 +337,12 @@ def build_parser() -> argparse.ArgumentParser:
                              "training split)")
     motion.add_argument("--max-pairs", type=_positive,
                         help="at most this many consecutive pairs from each drive's start")
+    tracker = parser.add_argument_group("the tracker alone (--tracking)")
+    tracker.add_argument("--tracking", action="store_true",
+                         help="instead: time the tracker on a synthetic drive's detections (no detector)")
+    tracker.add_argument("--tracking-frames", type=_positive, default=TrackingBenchOptions.frames,
+                         help=f"frames of the drive (default {TrackingBenchOptions.frames}; the image motion part "
+                              f"renders at most {MAX_NODE_FRAMES})")
     parser.add_argument("--json", help="write the figures to this JSON file")
     return parser
 
@@ -280,15 +366,17 @@ def main(argv: list[str] | None = None) -> int:
             report = run_image_motion_bench(args.psdet, args.drives, args.max_pairs, image=args.image)
         elif args.train:
             report = run_training_bench(Path(args.train_config), args.train_steps, min(args.warmup, 3), args.threads)
+        elif args.tracking:
+            report = run_tracking_bench(tracking_options(args))
         else:
             report = run_inference_bench(inference_options(args))
-    except (BenchError, NodeLatencyError, ImageMotionBenchError, ConfigError, CheckpointError, DeviceError,
-            BackendUnavailableError, ValueError, FileNotFoundError) as exc:
+    except (BenchError, NodeLatencyError, ImageMotionBenchError, TrackingBenchError, ConfigError, CheckpointError,
+            DeviceError, BackendUnavailableError, ValueError, FileNotFoundError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     report["command"] = " ".join([PROG, *(sys.argv[1:] if argv is None else argv)])
     print(format_image_motion(report) if args.image_motion else format_train(report) if args.train
-          else format_report(report))
+          else format_tracking(report) if args.tracking else format_report(report))
     if args.json:
         try:
             Path(args.json).write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
