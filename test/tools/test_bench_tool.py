@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import cv2
 import numpy as np
@@ -164,3 +165,46 @@ def test_bench_image_motion_needs_psdet_and_names_unknown_drives(tmp_path, capsy
     _write_strip_drive(tmp_path / "psdet", [10])
     assert bench.main(["--image-motion", "--psdet", str(tmp_path / "psdet"), "--drives", "Open/none_L"]) == 2
     assert "unknown drive(s) Open/none_L" in capsys.readouterr().err
+
+
+def _timing_columns(line: str, count: int = 3) -> list[float]:
+    """The median, p95 and min columns that follow a row's name."""
+    return [float(value) for value in line.split()[-count:]]
+
+
+def test_bench_tracking_prints_the_tracker_per_call_by_live_tracks(tmp_path, capsys):
+    out = tmp_path / "tracking.json"
+    assert bench.main(["--tracking", "--tracking-frames", "12", "--warmup", "1", "--json", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("labcl_bench --tracking (target: the tracker <= 1 ms at 30 tracks)")
+    assert lines[1].startswith("machine ") and "1 thread" in lines[1]
+    header = next(k for k, line in enumerate(lines) if line.startswith("per call"))
+    rows = {line.split("  ")[0].strip(): line for line in lines[header + 1:] if line and line[0] != " "
+            and not line.startswith(("live tracks:", "motion per frame"))}
+    assert set(rows) == {"Tracker.update", "TrackingPipeline.step, odometry motion",
+                         "TrackingPipeline.step, image motion", "track messages (4, as the node builds them)"}
+    update = rows["Tracker.update"].split()
+    median, p95, fastest, calls = float(update[1]), float(update[2]), float(update[3]), int(update[4])
+    assert 0 < fastest <= median <= p95 and math.isfinite(p95) and calls == 11
+    bands = [line for line in lines if line.startswith("  with ") and "live tracks" in line]
+    assert bands and sum(int(line.split()[-2]) for line in bands) == 11
+    assert any(line.startswith("  motion (600 x 600 view)") for line in lines)
+    report = json.loads(out.read_text())
+    assert report["command"].startswith("labcl_bench --tracking --tracking-frames 12 --warmup 1")
+    assert report["pipeline_image"]["stages_ms"]["motion"]["median_ms"] > 0
+
+
+def test_bench_stage_table_has_the_node_tracking_stages(tiny_checkpoint, tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert bench.main(["--model", str(tiny_checkpoint), "--runs", "3", "--warmup", "1", "--threads", "1",
+                       "--batch-sizes", "1", "--json", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    start = next(k for k, line in enumerate(lines) if line.startswith("with tracking (the node's default)"))
+    names = [line.split()[0] for line in lines[start + 1:start + 5]]
+    assert names == ["detect_candidates", "motion", "tracking", "track_message_building"]
+    for line in lines[start + 1:start + 5]:
+        median, p95, fastest = _timing_columns(line)
+        assert 0 < fastest <= median <= p95 and math.isfinite(p95)
+    tracking = json.loads(out.read_text())["tracking_stages"]
+    assert tracking["stages_ms"]["motion"]["runs"] == 3 and tracking["frames"] == 4  # warm-up and runs
+    assert sum(tracking["motion_from"].values()) == 3
