@@ -42,17 +42,17 @@ labcl_node:
     tracking:                    # tracks/* topics: junctions and slots with stable IDs across frames
       enabled: true              # false: no tracks/* messages, the tracks cleared
       motion_source: auto        # auto (odom while it covers the images, else the images), odometry, image, none
-      candidate_threshold: 0.5   # junctions from this score feed the tracker (decode.score_threshold confirms at once)
+      candidate_threshold: 0.98  # junctions from this score feed the tracker (decode.score_threshold confirms at once)
       confirm_hits: 3            # M: under the threshold a track needs M detections ...
       confirm_window: 5          # ... in the last N frames in view
       gate_m: 0.4                # association gate: distance (m) ...
       gate_angle: 0.7            # ... and direction (rad)
-      coast_s: 1.0               # a track missed in view is kept this long (s)
+      coast_s: 1.0               # a track missed in view is kept this long (s), shown while it holds M of N
       out_of_view_s: 20.0        # a track out of view is kept this long (s) ...
       out_of_view_m: 12.0        # ... within this distance of the car (m)
       correction_m: 0.6          # the raw junctions correct the ego-motion by up to this shift (m); 0: never
       measurement_sigma_m: 0.06  # position noise of one detection (m)
-      drift_per_m: 0.03          # odometry drift: track uncertainty growth per metre driven
+      drift_per_m: 0.1           # ego-motion drift: track uncertainty growth per metre driven
       unknown_motion_s: 0.5      # without ego-motion, carry the tracks on the last velocity this long, then reset
       odometry_max_age_s: 0.25   # odometry older than the image by more than this does not cover it (s)
       max_speed_m_s: 15.0        # odometry faster than this is a jump (a reset): new history

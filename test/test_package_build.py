@@ -21,8 +21,8 @@ EXPECTED_EXEC_DEPENDS = {
     "rclpy", "sensor_msgs", "geometry_msgs", "visualization_msgs", "std_msgs", "diagnostic_msgs",
     "builtin_interfaces", "python3-numpy", "python3-opencv", "python3-yaml",
 }
-EXECUTABLES = ("labcl_node", "labcl_train", "labcl_eval", "labcl_replay", "labcl_synth", "labcl_bench",
-               "labcl_export")
+EXECUTABLES = ("labcl_node", "labcl_lifecycle_node", "labcl_train", "labcl_eval", "labcl_replay", "labcl_synth",
+               "labcl_bench", "labcl_export")
 
 
 def test_package_xml_is_format_3_ament_python() -> None:

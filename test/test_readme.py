@@ -76,6 +76,9 @@ SIZES = {
     "--epochs": "1",
     "--max-images": "4",
     "--threads": "1",
+    "--frames": "6",  # a synthetic drive's images
+    "--max-per-drive": "4",
+    "--max-pairs": "4",
 }
 # Placeholders of synopsis lines: whole tokens, or <name> anywhere in a token. <row>: an ablation
 # row trained once (baseline and full LaB-CL train once per seed, in <row>_seed<S>/).

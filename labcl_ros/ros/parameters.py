@@ -121,13 +121,13 @@ _TRACKING_FIELDS: dict[str, tuple[str, tuple[float, float] | tuple[str, ...] | N
     "confirm_window": ("N of the M-of-N confirmation (frames in view)", (1, 100)),
     "gate_m": ("A detection joins a track within this distance (m)", (1e-3, 10.0)),
     "gate_angle": ("... and within this angle (rad) of the track's direction", (0.0, math.pi)),
-    "coast_s": ("A track seen confirm_hits times and then missed in view is kept (coasting) this long (s)",
-                (0.0, 3600.0)),
+    "coast_s": ("A track seen confirm_hits times and then missed in view is kept (coasting) this long (s); "
+                "shown while it holds M of its last N frames", (0.0, 3600.0)),
     "out_of_view_s": ("A track out of view is kept this long (s) ...", (0.0, 3600.0)),
     "out_of_view_m": ("... and while within this distance (m) of the car", (0.0, 1000.0)),
     "correction_m": ("The raw junctions correct the ego-motion by up to this shift (m); 0: never", (0.0, 5.0)),
     "measurement_sigma_m": ("Position noise (m) of one detection in the track filter", (1e-4, 10.0)),
-    "drift_per_m": ("Growth (m per m driven) of a track's position uncertainty: the odometry's drift",
+    "drift_per_m": ("Growth (m per m driven) of a track's position uncertainty: the ego-motion's drift",
                     (0.0, 1.0)),
     "unknown_motion_s": ("Without a motion estimate the tracks are carried by the last velocity this long (s), "
                          "then reset", (0.0, 60.0)),

@@ -1,9 +1,10 @@
 """`labcl_eval`: score parking-slot detections with the PS2.0 protocol of DMPR-PS and LaB-CL.
 
-Four modes (the two that detect can also compare with a baseline model):
+Five modes (the two that detect can also compare with a baseline model):
   labcl_eval --data DIR --checkpoint PATH --out DIR   detect with the `Detector`, then score
   labcl_eval --gt DIR --pred DIR [--out DIR]          score prediction files of any detector
   labcl_eval --psdet DIR --checkpoint PATH [--out DIR]  detect on PSDet strips, score positions only
+  labcl_eval --bag BAG [--odom-topic T] [--out DIR]   detect and track a bag's frames: raw against tracked
   labcl_eval --pseudo-directions --data DIR | --psdet DIR  check the paint-read direction pseudo-labels
 
 Detections are decoded down to a low score (--sweep-floor) so the precision-recall curve can
@@ -29,6 +30,15 @@ with a row per drive and an overall row.
 both operating points and the F1 difference with its interval from a paired bootstrap over the
 images (labcl_ros.evaluation.compare), in blocks of --bootstrap-block consecutive images within
 each drive or category: a difference whose interval holds zero is not shown by these images.
+
+--track (with --psdet) and --bag run the node's tracker (labcl_ros.evaluation.tracking) over
+consecutive frames and score the raw and the tracked output of every frame alike, with the
+paired bootstrap of the F1 difference (tracked minus raw) in blocks of --bootstrap-block frames:
+--psdet takes each drive's first --max-per-drive strips in order, by image motion (PSDet has no
+odometry); --bag reads the bag's labelled frames and its odometry (--odom-topic, found when
+there is one), and where the labels carry world IDs (labcl_synth --sequence) also scores the
+tracks with py-motmetrics: MOTA, MOTP (px), IDF1, ID switches. The tracking.* settings are the
+--params file's, as the node reads them. Single images (--data) are never tracked.
 
 --pseudo-directions runs no model: it reads junction directions from the paint as training does
 for PSDet strips (labcl_ros.data.pseudo_labels) and scores them against the labels of --data
@@ -92,9 +102,24 @@ from labcl_ros.evaluation.runs import (
     sample_index,
     select_strips,
 )
+from labcl_ros.evaluation.tracking import MOT_METRICS, track_bag, track_strips
+from labcl_ros.tracking.config import TrackingConfig
 
 PROG = "labcl_eval"
-PSDET_BLOCK = 10
+PSDET_BLOCK = 10  # consecutive frames: one bootstrap unit (for --psdet and --bag)
+
+
+def load_tracking_params(path: str | Path | None) -> TrackingConfig:
+    """The tracking.* settings of the node's ROS params file; the defaults for none or a plain
+    DetectorConfig mapping."""
+    if path is None:
+        return TrackingConfig()
+    data = load_yaml(path)
+    if any(isinstance(value, dict) and "ros__parameters" in value for value in data.values()):
+        from labcl_ros.ros.parameters import load_params_file
+
+        return load_params_file(path).tracking
+    return TrackingConfig()
 
 
 def load_detector_params(path: str | Path) -> DetectorConfig:
@@ -130,6 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
                "  labcl_eval --psdet ../shared/psdet --checkpoint model.pt --max-per-drive 100\n"
                "  labcl_eval --data val --checkpoint model.pt --out runs/val --sweep 0.9 0.95 0.98 0.99\n"
                "  labcl_eval --psdet ../shared/psdet --checkpoint runs/x/best.pt --baseline shipped\n"
+               "  labcl_eval --psdet ../shared/psdet --track --max-per-drive 150\n"
+               "  labcl_eval --bag drive_bag --odom-topic /odom --out runs/tracked\n"
                "  labcl_eval --pseudo-directions --data data_synth_test",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -158,6 +185,13 @@ def build_parser() -> argparse.ArgumentParser:
                             f"(default: the validation drives {', '.join(DEFAULT_VAL_DRIVES)})")
     psdet.add_argument("--max-per-drive", type=int, default=None, metavar="N",
                        help="score N strips per drive, spread evenly over it (its frames are consecutive)")
+    track = parser.add_argument_group("track consecutive frames: raw against tracked")
+    track.add_argument("--track", action="store_true",
+                       help="with --psdet: each drive's strips in order through the tracker (image motion)")
+    track.add_argument("--bag", type=Path, metavar="BAG",
+                       help="detect and track the frames of an image bag with its /labels (and odometry)")
+    track.add_argument("--odom-topic", default=None, metavar="TOPIC",
+                       help="with --bag: the nav_msgs/Odometry topic (default: the bag's only one, if any)")
     compare = parser.add_argument_group("compare with a baseline model (with --data or --psdet)")
     compare.add_argument("--baseline", default=None, metavar="PATH",
                          help="a second checkpoint, or 'shipped' for the shipped model: detect the same images "
@@ -197,9 +231,18 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     scoring = args.gt is not None or args.pred is not None
-    if (args.data is not None) + scoring + (args.psdet is not None) != 1:
-        parser.error("give one of --data (detect and score), --gt and --pred (score predictions) "
-                     "or --psdet (detect on PSDet strips)")
+    if (args.data is not None) + scoring + (args.psdet is not None) + (args.bag is not None) != 1:
+        parser.error("give one of --data (detect and score), --gt and --pred (score predictions), "
+                     "--psdet (detect on PSDet strips) or --bag (detect and track a bag)")
+    if args.track and args.psdet is None:
+        parser.error("--track goes with --psdet (--bag always tracks; single images are never tracked)")
+    if args.odom_topic is not None and args.bag is None:
+        parser.error("--odom-topic goes with --bag")
+    if (args.track or args.bag is not None) and (args.baseline is not None or args.pseudo_directions):
+        parser.error("--track and --bag compare raw against tracked output; they take no --baseline "
+                     "or --pseudo-directions")
+    if args.bag is not None and args.max_images is not None:
+        parser.error("--bag scores every labelled frame; it takes no --max-images")
     if scoring and (args.gt is None or args.pred is None):
         parser.error("--gt and --pred go together")
     if args.pseudo_directions and scoring:
@@ -214,8 +257,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--psdet takes --max-per-drive, not --max-images")
     if args.max_per_drive is not None and args.max_per_drive < 1:
         parser.error("--max-per-drive must be at least 1")
-    if args.baseline is None and (args.bootstrap_block is not None or args.resamples != BootstrapConfig.resamples):
-        parser.error("--bootstrap-block and --resamples go with --baseline")
+    tracking = args.track or args.bag is not None
+    if args.baseline is None and not tracking and (args.bootstrap_block is not None
+                                                   or args.resamples != BootstrapConfig.resamples):
+        parser.error("--bootstrap-block and --resamples go with --baseline, --track or --bag")
     if args.baseline is not None and (scoring or args.pseudo_directions):
         parser.error("--baseline goes with --data or --psdet (it detects with a second model)")
     if args.baseline == "shipped" and args.checkpoint is None:
@@ -233,6 +278,9 @@ def main(argv: list[str] | None = None) -> int:
         config.validate()
         bootstrap = _bootstrap_config(args)
         print(f"operating threshold: score >= {threshold:g} ({source})")
+        if tracking:
+            _track_and_score(args, detector_config, load_tracking_params(args.params), config, source, bootstrap)
+            return 0
         if args.psdet is not None:
             _psdet_detect_and_score(args, detector_config, config, source, bootstrap)
             return 0
@@ -289,12 +337,12 @@ def _baseline_options(args: argparse.Namespace) -> DetectorOptions:
 
 
 def _bootstrap_config(args: argparse.Namespace) -> BootstrapConfig | None:
-    """None without --baseline."""
-    if args.baseline is None:
+    """None without --baseline, --track or --bag."""
+    if args.baseline is None and not args.track and args.bag is None:
         return None
     block = args.bootstrap_block
     if block is None:
-        block = PSDET_BLOCK if args.psdet is not None else 1
+        block = PSDET_BLOCK if args.psdet is not None or args.bag is not None else 1
     config = BootstrapConfig(resamples=args.resamples, block=block)
     config.validate()
     return config
@@ -350,6 +398,47 @@ def _psdet_detect_and_score(args: argparse.Namespace, detector_config: DetectorC
                    "directions_against_pseudo_labels": [row.as_dict() for row in run.directions],
                    "sweep": sweep, "skipped": run.skipped,
                    **(comparison.entry if comparison is not None else {})}
+        write_json(args.out / "summary.json", summary)
+        print(f"wrote {args.out / 'summary.json'}")
+
+
+def _track_and_score(args: argparse.Namespace, detector_config: DetectorConfig, tracking: TrackingConfig,
+                     config: EvalConfig, threshold_source: str, bootstrap: BootstrapConfig) -> None:
+    """Raw against tracked, frame by frame, on PSDet drives (--psdet --track) or a bag (--bag)."""
+    if not tracking.enabled:
+        raise EvalError("tracking.enabled is false in the params file: there is no tracked output to score")
+    threshold = config.score_threshold
+    if args.bag is not None:
+        run = track_bag(args.bag, _detector_options(args), detector_config, tracking, config, args.odom_topic)
+        comparisons = [compare_kind(kind, scored_images(run.raw, kind), scored_images(run.tracked, kind), threshold,
+                                    bootstrap) for kind in KINDS]
+        source = {"bag": str(args.bag), "odom_topic": args.odom_topic}
+    else:
+        selection = select_strips(args.psdet, args.drives)
+        run = track_strips(selection, _detector_options(args), detector_config, tracking, config, args.max_per_drive)
+        comparisons = [compare_kind("positions", scored_strips(run.raw), scored_strips(run.tracked), threshold,
+                                    bootstrap)]
+        source = {"psdet": str(args.psdet), "drives": selection.drives, "max_per_drive": args.max_per_drive}
+    print(f"tracking: motion source {tracking.motion_source}, {run.resets} resets; ego-motion per frame: "
+          + ", ".join(f"{name} {count}" for name, count in run.motion_sources.most_common()))
+    print("raw (baseline) against tracked (candidate) output, frame by frame:")
+    print(format_comparisons(comparisons, bootstrap, "drive"))
+    for kind, values in run.mot.items():
+        print(f"{kind} as tracks (py-motmetrics, {int(values['num_unique_objects'])} labelled objects over "
+              f"{int(values['num_objects'])} frame appearances): MOTA {values['mota']:.4f}  MOTP "
+              f"{values['motp']:.2f} px  IDF1 {values['idf1']:.4f}  ID switches {int(values['num_switches'])}  "
+              f"false {int(values['num_false_positives'])}  missed {int(values['num_misses'])}")
+    _print_skipped(run.skipped, args.out)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        summary = {"mode": "track", **source, "checkpoint": str(run.model.checkpoint),
+                   "params": str(args.params) if args.params else None, "device": run.model.device,
+                   "backend": run.model.backend, "threshold": threshold, "threshold_source": threshold_source,
+                   "tracking": dataclasses.asdict(tracking), "resets": run.resets,
+                   "motion_sources": dict(run.motion_sources),
+                   "comparison": [comparison_dict(c, bootstrap) for c in comparisons],
+                   "mot": {kind: {name: values[name] for name in MOT_METRICS} for kind, values in run.mot.items()},
+                   "skipped": run.skipped}
         write_json(args.out / "summary.json", summary)
         print(f"wrote {args.out / 'summary.json'}")
 

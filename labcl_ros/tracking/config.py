@@ -21,13 +21,16 @@ class TrackingConfig:
     motion_source: str = "auto"
     # Junctions from this score up are fed to the tracker; from the node's decode.score_threshold up a
     # detection confirms its track at once, below it a track needs confirm_hits of confirm_window frames.
-    candidate_threshold: float = 0.5
+    # At or above decode.score_threshold the tracker sees the raw junctions alone: the shipped model's
+    # junctions under 0.98 were mostly false on the PSDet drives (docs/tracking.md).
+    candidate_threshold: float = 0.98
     confirm_hits: int = 3
     confirm_window: int = 5
     # A detection joins a track within this distance, and when both directions are known, this angle.
     gate_m: float = 0.4
     gate_angle: float = 0.7
-    # A confirmed track that is in view but not detected is kept (coasting) this long.
+    # A track seen confirm_hits times and then missed in view is kept (coasting, keeping its ID) this
+    # long; it is shown while it holds confirm_hits detections in its last confirm_window frames.
     coast_s: float = 1.0
     # A track out of view is kept this long, and as long as it lies within this distance of the car.
     out_of_view_s: float = 20.0
@@ -39,7 +42,7 @@ class TrackingConfig:
     # Measurement noise of one detection, and the growth of a track's uncertainty per metre driven
     # (odometry drift), which lets the fused position follow a drifting ego-motion.
     measurement_sigma_m: float = 0.06
-    drift_per_m: float = 0.03
+    drift_per_m: float = 0.1
     # Without a motion estimate tracks are carried by the last velocity this long, then reset.
     unknown_motion_s: float = 0.5
     # Odometry older than an image's stamp by more than this does not cover it (late or stopped

@@ -278,12 +278,11 @@ class Tracker:
         tracks.in_view = in_view
 
     def _visible(self, vehicle_xy: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
-        """Inside the part of the image where the detector finds junctions (the decoder's border
-        left out, and half a gate more, so that a track at the edge is not counted as missed)."""
+        """Inside the part of the image where the detector reports junctions (the decoder's
+        border left out): where a track can be seen, and where it is published for scoring."""
         width, height = image_size
         u, v = vehicle_to_pixels(vehicle_xy[:, 0], vehicle_xy[:, 1], self.detector.geometry, image_size)
-        margin = self.detector.decode.boundary + 0.5 * self.config.gate_m / (
-            self.detector.geometry.metres_per_pixel * (width + height) / 2.0)
+        margin = self.detector.decode.boundary
         x, y = u / width, v / height
         return (x >= margin) & (x <= 1 - margin) & (y >= margin) & (y <= 1 - margin)
 
@@ -341,7 +340,8 @@ class Tracker:
         tentative = tracks.state == TENTATIVE
         tracks.state = np.where(tentative & (hits_in_window >= config.confirm_hits), CONFIRMED, tracks.state)
         # Only a track seen confirm_hits times coasts; one confirmed by a single strong detection
-        # goes back to tentative when missed, so a false detection is not carried on.
+        # goes back to tentative when missed, so a false detection is not carried on. (A coasting
+        # track is shown only while it also holds M of its last N frames: see `_published`.)
         established = tracks.hits >= config.confirm_hits
         tracks.state = np.where((tracks.state == CONFIRMED) & ~hit, np.where(established, COASTING, TENTATIVE),
                                 tracks.state)
@@ -428,6 +428,7 @@ class Tracker:
             hits_in_window = slot.history.bit_count()
             if slot.state == TENTATIVE and hits_in_window >= config.confirm_hits:
                 slot.state = CONFIRMED
+            # A slot coasts while both its junction tracks are shown (their M of N decides).
             if slot.state == CONFIRMED and not hit:
                 slot.state = COASTING if slot.hits >= config.confirm_hits else TENTATIVE
             since_seen = (stamp_ns - slot.last_seen_ns) / NS
@@ -447,7 +448,12 @@ class Tracker:
         vehicle frame. A confirmed track is scored at least the operating threshold: confirming
         it said as much, so a scorer at that threshold counts it."""
         config, tracks = self.config, self._junctions
-        shown = tracks.state != TENTATIVE if not config.publish_tentative else np.ones(len(tracks), bool)
+        # A coasting track is shown while it holds M of its last N frames in view: kept longer (up
+        # to coast_s) it keeps its ID through a longer gap, but a flickering one is not shown.
+        recent = np.bitwise_count(tracks.history.astype(np.uint64)).astype(np.int64) >= config.confirm_hits
+        shown = (tracks.state == CONFIRMED) | ((tracks.state == COASTING) & (recent | ~tracks.in_view))
+        if config.publish_tentative:
+            shown |= tracks.state == TENTATIVE
         rows = np.nonzero(shown)[0]
         to_vehicle = inverse(self._pose)
         xy = apply(to_vehicle, tracks.xy[rows])

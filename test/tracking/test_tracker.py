@@ -29,7 +29,7 @@ MATCH_M = 0.15
 def _run(frames, tracking: TrackingConfig | None = None, motion_of=None) -> tuple[TrackingPipeline, list[FrameResult]]:
     """Every frame through a pipeline fed with the true poses as odometry at 50 Hz, or with
     `motion_of(k)`'s Motion per frame instead."""
-    pipeline = TrackingPipeline(CONFIG, tracking or TrackingConfig(motion_source="odometry"))
+    pipeline = TrackingPipeline(CONFIG, tracking or TrackingConfig(motion_source="odometry", candidate_threshold=0.5))
     results, odometry_s = [], 0.0
     for k, frame in enumerate(frames):
         while odometry_s <= frame.stamp_ns / 1e9 + 0.05:
@@ -104,15 +104,19 @@ def test_tracking_finds_more_of_a_noisy_drive_at_no_lower_precision():
     assert precision["tracked"] >= precision["raw"] - 0.01
 
 
-def test_fused_positions_are_closer_than_single_detections():
+@pytest.mark.parametrize(("drift_per_m", "gain"), [(0.01, 0.7), (TrackingConfig.drift_per_m, 1.0)])
+def test_fused_positions_are_closer_than_single_detections(drift_per_m: float, gain: float):
+    """Exact odometry: a small drift lets the filter average many detections; the default drift
+    (set for image motion) still never does worse than a single detection."""
     frames = scene.drive(60, np.random.default_rng(3), recall=1.0, false_rate=0.0, scatter_m=0.05)
     errors = {"raw": [], "tracked": []}
     points, _ = scene.world()
-    for frame, result in zip(frames, _run(frames)[1]):
+    tracking = TrackingConfig(motion_source="odometry", candidate_threshold=0.5, drift_per_m=drift_per_m)
+    for frame, result in zip(frames, _run(frames, tracking)[1]):
         local = se2.apply(se2.inverse(frame.pose), points)
         for name, xy in (("raw", result.vehicle.xy), ("tracked", result.tracks.frame.xy)):
             errors[name] += np.linalg.norm(xy[:, None] - local[None], axis=2).min(axis=1).tolist()
-    assert np.mean(errors["tracked"]) < 0.7 * np.mean(errors["raw"])
+    assert np.mean(errors["tracked"]) < gain * np.mean(errors["raw"])
 
 
 def _single_junction_frames(scores: list[float | None]):
@@ -136,16 +140,18 @@ def test_a_strong_detection_seen_once_is_shown_once():
 
 
 def test_weak_detections_need_m_of_n_and_then_coast():
-    tracking = TrackingConfig(motion_source="odometry", confirm_hits=3, confirm_window=5, coast_s=0.35)
+    tracking = TrackingConfig(motion_source="odometry", candidate_threshold=0.5, confirm_hits=3, confirm_window=5,
+                              coast_s=1.0)
     scores = [0.7, 0.7, 0.7, 0.7, None, None, None, None, None]
     _, results = _run(_single_junction_frames(scores), tracking)
     shown = [len(r.tracks.frame) for r in results]
     assert shown[:2] == [0, 0] and shown[2:4] == [1, 1]  # confirmed at the third hit
     states = [int(r.tracks.junctions.state[0]) for r in results if len(r.tracks.frame)]
     assert states[:2] == [CONFIRMED, CONFIRMED] and set(states[2:]) == {COASTING}
-    assert shown[4:8] == [1, 1, 1, 0]  # coasts for 0.35 s at 10 frames/s, then is deleted
-    ages = [float(r.tracks.junctions.age_s[0]) for r in results[4:7]]
-    assert ages == pytest.approx([0.1, 0.2, 0.3])
+    # Missed, it coasts while it holds 3 detections in its last 5 frames: two frames, then deleted.
+    assert shown[4:8] == [1, 1, 0, 0]
+    ages = [float(r.tracks.junctions.age_s[0]) for r in results[4:6]]
+    assert ages == pytest.approx([0.1, 0.2])
     ids = {int(r.tracks.junctions.track_id[0]) for r in results if len(r.tracks.frame)}
     assert len(ids) == 1
 
@@ -205,13 +211,14 @@ def test_the_junctions_correct_a_wrong_motion():
     for frame, result in zip(frames[3:], results[3:]):
         assert (_world_id_of(frame, result.tracks.frame.xy) >= 0).all()
     assert pipeline.tracker.corrected >= 25
-    _, uncorrected = _run(frames, TrackingConfig(motion_source="odometry", correction_m=0.0), motion)
+    without = TrackingConfig(motion_source="odometry", candidate_threshold=0.5, correction_m=0.0)
+    _, uncorrected = _run(frames, without, motion)
     assert any((_world_id_of(f, r.tracks.frame.xy) < 0).any() for f, r in zip(frames, uncorrected))
 
 
 def test_unknown_motion_coasts_on_the_last_velocity_then_resets():
     frames = scene.drive(20, np.random.default_rng(5), recall=1.0, false_rate=0.0, weak_share=0.0)
-    tracking = TrackingConfig(motion_source="odometry", unknown_motion_s=0.25)
+    tracking = TrackingConfig(motion_source="odometry", candidate_threshold=0.5, unknown_motion_s=0.25)
     unseen = range(8, 12)  # nothing detected: black frames, say
     for k in unseen:
         frames[k] = _single_junction_frames([None])[0]
@@ -262,8 +269,8 @@ def test_tracking_off_gives_the_raw_result_alone():
 
 def test_the_raw_result_is_the_detection_at_the_operating_threshold():
     frame = scene.drive(1, np.random.default_rng(9), weak_share=0.5)[0]
-    pipeline = TrackingPipeline(CONFIG, TrackingConfig(motion_source="none"))
-    assert pipeline.candidate_config.decode.score_threshold == TrackingConfig().candidate_threshold
+    pipeline = TrackingPipeline(CONFIG, TrackingConfig(motion_source="none", candidate_threshold=0.5))
+    assert pipeline.candidate_config.decode.score_threshold == 0.5
     result = pipeline.step(frame.detection, None, frame.stamp_ns)
     assert (result.detection.junctions.score >= CONFIG.decode.score_threshold).all()
     assert len(result.detection.junctions) == int((frame.detection.junctions.score >= 0.98).sum())
