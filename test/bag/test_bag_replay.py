@@ -1,42 +1,47 @@
 """labcl_ros.bag.replay: round trips through every input kind, read back with rosbags and checked
-against `Detector.detect` on the same frames; the same bytes as the live node publishes; refusals,
-interruption and broken inputs."""
+against `Detector.detect` on the same frames; the same messages as the live node publishes (the
+tracks too, with a drive's odometry); refusals, interruption and broken inputs."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import shutil
-import time
-from collections.abc import Callable
+import sys
+from collections import Counter
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 import rclpy
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseArray
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
-from sensor_msgs.msg import Image, PointCloud2
-from std_msgs.msg import Header
+from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
-from labcl_ros.bag.reader import BagError, ImageBag
+from labcl_ros.bag.drive_bag import write_drive_bag
+from labcl_ros.bag.reader import BagError
 from labcl_ros.bag.replay import OUTPUT_TYPES, TRACK_TOPICS, ReplayOptions, replay
 from labcl_ros.config import DetectorConfig
 from labcl_ros.data.labels import prediction_dict
+from labcl_ros.data.synth.drive import DriveConfig
 from labcl_ros.detector import Detector
-from labcl_ros.ros.messages import raw_image
+from labcl_ros.ros.messages import TRACK_JUNCTION_DTYPE, cloud_points
 from labcl_ros.ros.node import LabclNode
-from labcl_ros.ros.spinning import BackgroundSpin
 from labcl_ros.tools.eval import main as eval_main
 from labcl_ros.vehicle_frame import VehicleFrame
 from labcl_ros.visualization import draw_detection
+
+# Plays a bag into the live node over DDS (test/ros/drive_player.py).
+_spec = importlib.util.spec_from_file_location(
+    "labcl_test_drive_player", Path(__file__).resolve().parents[1] / "ros" / "drive_player.py")
+drive_player = importlib.util.module_from_spec(_spec)
+sys.modules[_spec.name] = drive_player  # its dataclasses look their module up
+_spec.loader.exec_module(drive_player)
 
 # PointField datatypes: UINT8 = 2, UINT32 = 6, FLOAT32 = 7.
 EXPECTED_FIELDS = [("x", 0, 7), ("y", 4, 7), ("z", 8, 7), ("yaw", 12, 7), ("score", 16, 7), ("shape", 20, 2),
@@ -149,76 +154,72 @@ def test_round_trip_matches_detect(tmp_path: Path, bag_of, scene_folder: Path, d
     assert (summary.junctions, summary.slots, summary.labelled) == (total_junctions, total_slots, 4)
 
 
-def _live_node_outputs(frames: list, checkpoint: Path, threshold: float) -> dict[str, dict[tuple[int, int], object]]:
-    """The messages the live `LabclNode` publishes over DDS for `frames`, one frame at a time, by
-    topic and input stamp."""
+@pytest.fixture(scope="module")
+def drive_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A short synthetic drive with /odom (and /ground_truth/odom) beside its images."""
+    return write_drive_bag(tmp_path_factory.mktemp("drive") / "drive", DriveConfig(frames=20, seed=3, turn="none")).path
+
+
+def _live_node_outputs(recording, checkpoint: Path | None, threshold: float
+                       ) -> dict[str, dict[tuple[int, int], object]]:
+    """The messages the live `LabclNode` publishes over DDS for the recording's frames, by topic and
+    input stamp: one frame at a time, each after the odometry logged before it (drive_player.py)."""
     context = Context()
     rclpy.init(context=context)
-    overrides = {"model_path": str(checkpoint), "device": "cpu", "qos_reliability": "reliable",
+    overrides = {"model_path": str(checkpoint or ""), "device": "cpu", "qos_reliability": "reliable",
                  "decode.score_threshold": threshold}
     node = LabclNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
-    listener = rclpy.create_node("labcl_test_replay_listener", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    received: dict[str, dict[tuple[int, int], object]] = {topic: {} for topic in OUTPUT_TOPICS}
-
-    def store(topic: str) -> Callable[[object], None]:
-        def on_message(message) -> None:
-            header = message.markers[0].header if topic == "/slots" else message.header
-            received[topic][(header.stamp.sec, header.stamp.nanosec)] = message
-
-        return on_message
-
-    def wait_for(condition: Callable[[], bool], what: str) -> None:
-        deadline = time.monotonic() + 20.0
-        while not condition():
-            assert time.monotonic() < deadline, f"timed out waiting for {what}"
-            time.sleep(0.01)
-
-    spinner = BackgroundSpin(executor)
     try:
-        for topic in OUTPUT_TOPICS:
-            listener.create_subscription(OUTPUT_CLASSES[topic], topic, store(topic), QoSProfile(depth=10))
-        camera = listener.create_publisher(Image, "image", QoSProfile(depth=10))
-        executor.add_node(node)
-        executor.add_node(listener)
-        spinner.start()
-        wait_for(lambda: camera.get_subscription_count() > 0, "the node to subscribe")
-        wait_for(lambda: all(node.count_subscribers(topic) > 0 for topic in OUTPUT_TOPICS), "the listener")
-        for frame in frames:
-            stamp = (frame.sec, frame.nanosec)
-            camera.publish(raw_image(frame.image, Header(stamp=Time(sec=frame.sec, nanosec=frame.nanosec))))
-            wait_for(lambda stamp=stamp: all(stamp in received[topic] for topic in OUTPUT_TOPICS), f"frame {stamp}")
-    finally:
-        spinner.stop()
+        player = drive_player.DrivePlayer(context, node)
+    except BaseException:
         node.destroy_node()
-        listener.destroy_node()
         rclpy.shutdown(context=context)
-    return received
+        raise
+    try:
+        for index, frame in enumerate(recording.frames):
+            player.play(frame, recording.odometry_before(index))
+    finally:
+        player.close()
+        rclpy.shutdown(context=context)
+    return {f"/{topic}": messages for topic, messages in player.received.items()}
 
 
-def test_replay_writes_what_the_live_node_publishes(tmp_path: Path, bag_of, tiny_checkpoint: Path,
-                                                    low_threshold: DetectorConfig) -> None:
-    """The same frames through the live node over DDS and through replay (one frame per batch, as
+@pytest.mark.parametrize("source", ["scenes", "drive"])
+def test_replay_writes_what_the_live_node_publishes(tmp_path: Path, bag_of, drive_bag: Path, tiny_checkpoint: Path,
+                                                    low_threshold: DetectorConfig, source: str) -> None:
+    """The same bag through the live node over DDS and through replay (one frame per batch, as
     the node runs them): equal messages, every field and every number, on every topic the node
-    publishes. (Not equal bytes: CDR padding between fields is not zeroed.)"""
-    source = bag_of("mcap", False)
-    with ImageBag(source) as bag:
-        frames = list(bag.frames())
-    live = _live_node_outputs(frames, tiny_checkpoint, low_threshold.decode.score_threshold)
-    replay(ReplayOptions(source, tmp_path / "out", config=low_threshold, batch_size=1, progress=False),
-           Detector(tiny_checkpoint, low_threshold, "cpu"))
+    publishes, the tracks included. (Not equal bytes: CDR padding between fields is not zeroed.)
+    scenes: four unrelated scenes, the tiny random model at a low threshold, no odometry (the
+    images' motion, cuts between them). drive: the shipped model on a drive with its /odom, which
+    the node receives before each frame exactly as replay hands it in (by log time): the live node
+    is fed one frame at a time, each once it has taken in that odometry and answered the frame
+    before, so both see one order and compute the same floats."""
+    path, checkpoint, config = ((bag_of("mcap", False), tiny_checkpoint, low_threshold) if source == "scenes"
+                                else (drive_bag, None, DetectorConfig()))
+    recording = drive_player.read_recording(path)
+    frames = recording.frames
+    assert bool(recording.odometry) == (source == "drive")
+    live = _live_node_outputs(recording, checkpoint, config.decode.score_threshold)
+    replay(ReplayOptions(path, tmp_path / "out", config=config, odom_topic="/odom" if recording.odometry else None,
+                         batch_size=1, progress=False), Detector(checkpoint, config, "cpu"))
+    topics = (*OUTPUT_TOPICS, *TRACK_TOPICS)
     with AnyReader([tmp_path / "out"]) as reader:
-        assert {c.topic: c.msgtype for c in reader.connections} == {
-            t: OUTPUT_TYPES[t] for t in (*OUTPUT_TOPICS, *TRACK_TOPICS)}
-        replayed: dict[str, list] = {topic: [] for topic in OUTPUT_TOPICS}
-        for connection, _, raw in reader.messages(connections=[c for c in reader.connections
-                                                               if c.topic in OUTPUT_TOPICS]):
-            replayed[connection.topic].append(deserialize_message(bytes(raw), OUTPUT_CLASSES[connection.topic]))
-    for topic in OUTPUT_TOPICS:
+        assert {c.topic: c.msgtype for c in reader.connections} == {t: OUTPUT_TYPES[t] for t in topics}
+        replayed: dict[str, list] = {topic: [] for topic in topics}
+        for connection, _, raw in reader.messages():
+            message_type = OUTPUT_CLASSES[connection.topic.removeprefix("/tracks")]
+            replayed[connection.topic].append(deserialize_message(bytes(raw), message_type))
+    for topic in topics:
         assert len(replayed[topic]) == len(frames)
         for frame, message in zip(frames, replayed[topic]):
             assert message == live[topic][(frame.sec, frame.nanosec)], (topic, frame.index)
     assert sum(cloud.width for cloud in replayed["/parking_slots"]) > 0  # the comparison compared slots
+    track_ids = [cloud_points(cloud, TRACK_JUNCTION_DTYPE)["track_id"] for cloud in replayed["/tracks/junctions"]]
+    assert all(len(ids) for ids in track_ids)
+    if source == "drive":  # tracks that lived through the drive, not new ones every frame
+        lifetimes = Counter(np.concatenate(track_ids).tolist())
+        assert sum(frames_seen >= 10 for frames_seen in lifetimes.values()) >= 4
 
 
 def test_files_beside_the_bag(tmp_path: Path, bag_of, scene_folder: Path, detector: Detector,
