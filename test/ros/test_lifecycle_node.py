@@ -1,12 +1,12 @@
 """LabclLifecycleNode over real DDS, driven only through the `lifecycle_msgs` services a lifecycle
 manager calls (change_state, get_state, get_available_transitions) and the parameter services:
 nothing before activate, answers with the input stamp while active, no image callback after
-deactivate, a model swap in the running node, a bad model that fails configure and is fixed, and
-shutdown and SIGINT in every state.
+deactivate, a model swap in the running node, a bad model that fails configure and is fixed, the
+tracks kept or cleared on deactivate, and shutdown and SIGINT in every state.
 
 One node (with the tiny random checkpoint, every grid cell a junction at threshold 0.0) runs
-through the first tests in order, as a manager would drive it; the shutdown and SIGINT tests need
-nodes of their own, since finalized is the end.
+through the first tests in order, as a manager would drive it; the tracks, shutdown and SIGINT
+tests need nodes of their own, since finalized is the end.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from labcl_ros.harness.node_process import NodeProcess
 from labcl_ros.model.checkpoint import load_checkpoint, save_checkpoint
 from labcl_ros.model.network import LaBCLNet
 from labcl_ros.ros.lifecycle_node import LabclLifecycleNode
-from labcl_ros.ros.messages import cloud_points, junction_cloud
+from labcl_ros.ros.messages import TRACK_JUNCTION_DTYPE, cloud_points, junction_cloud
 from labcl_ros.ros.spinning import BackgroundSpin
 from labcl_ros.vehicle_frame import VehicleFrame
 
@@ -262,6 +262,45 @@ def test_a_model_that_cannot_be_loaded_fails_configure_and_the_node_recovers(sta
 
 
 # Nodes of their own from here: finalized is the end of a node. ----------------------------
+
+def test_tracks_are_kept_over_deactivate_only_with_keep_on_deactivate(context: Context, tiny_checkpoint: Path) -> None:
+    """The same frame before and after a deactivate and activate, the car standing still
+    (motion_source none): with tracking.keep_on_deactivate its tracks go on (same IDs, one more
+    hit); without it, set at run time, they start again with new IDs."""
+    manager = Manager(context, tiny_checkpoint, namespace="/keep_tracks")
+    tracks: dict[tuple[int, int], PointCloud2] = {}
+    manager.manager.create_subscription(PointCloud2, "tracks/junctions", lambda m: tracks.setdefault(stamp_of(m), m),
+                                        QoSProfile(depth=20))
+
+    def tracked(sec: int) -> np.ndarray:
+        stamp = stamp_of(manager.answer(0, sec))
+        wait_for(lambda: stamp in tracks, f"the tracks of frame {stamp}")
+        return cloud_points(tracks[stamp], TRACK_JUNCTION_DTYPE)
+
+    def restart() -> None:
+        manager.lifecycle.walk("deactivate", "activate")
+        wait_for(manager.subscribed, "the image subscription")
+
+    try:
+        assert all(r.successful for r in manager.set(**{"tracking.motion_source": "none",
+                                                        "tracking.keep_on_deactivate": True}))
+        manager.lifecycle.walk("configure", "activate")
+        wait_for(manager.subscribed, "the image subscription")
+        wait_for(lambda: manager.node.count_subscribers("/keep_tracks/tracks/junctions") > 0, "the tracks listener")
+        first = tracked(100)
+        assert len(first) > 0 and np.all(first["hits"] == 1)
+        restart()
+        kept = tracked(101)
+        assert kept["track_id"].tolist() == first["track_id"].tolist() and np.all(kept["hits"] == 2)
+
+        assert all(r.successful for r in manager.set(**{"tracking.keep_on_deactivate": False}))
+        restart()
+        fresh = tracked(102)
+        assert len(fresh) == len(first) and np.all(fresh["hits"] == 1)
+        assert fresh["track_id"].min() > first["track_id"].max()  # new tracks, IDs never reused
+    finally:
+        manager.close()
+
 
 BEFORE_SHUTDOWN = {"unconfigured": (), "inactive": ("configure",), "active": ("configure", "activate")}
 
