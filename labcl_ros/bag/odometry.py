@@ -53,6 +53,8 @@ def odometry_topic(topics: dict, wanted: str | None, path: Path) -> str | None:
 
 def read_odometry(path: str | Path, topic: str | None = None) -> OdometryTrack | None:
     path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag")
     reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY))
     try:
         reader.open()

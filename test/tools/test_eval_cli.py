@@ -305,6 +305,11 @@ def test_no_labels_or_missing_folders_are_clear_errors(tmp_path: Path, capsys: p
     ["--psdet", "p", "--resamples", "500"],
     ["--gt", "a", "--pred", "b", "--baseline", "m.pt"],
     ["--data", "c", "--out", "d", "--baseline", "shipped"],
+    ["--data", "c", "--out", "d", "--track"],  # single images are never tracked
+    ["--bag", "b", "--baseline", "shipped"],
+    ["--bag", "b", "--psdet", "p"],
+    ["--psdet", "p", "--odom-topic", "/odom"],
+    ["--bag", "b", "--max-images", "3"],
 ])
 def test_bad_argument_combinations_exit_with_usage(argv: list[str], capsys: pytest.CaptureFixture) -> None:
     with pytest.raises(SystemExit) as exit_info:
@@ -599,3 +604,51 @@ def test_psdet_compares_matched_directions_with_the_paint(tmp_path: Path, monkey
     assert rows[0]["junctions"] == 2 and rows[0]["labelled"] == 2
     assert rows[0]["within_10_deg"] == 0.5 and rows[0]["within_30_deg"] == 0.5
     assert 40 < rows[0]["median_error_deg"] < 50  # the median of about 0 and 90 degrees
+
+
+def test_psdet_track_scores_raw_and_tracked_alike_per_strip(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    root, out = tmp_path / "psdet", tmp_path / "out"
+    make_psdet(root)
+    assert main(["--psdet", str(root), "--track", "--drives", "all", "--device", "cpu", "--out", str(out),
+                 "--bootstrap-block", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert "raw (baseline) against tracked (candidate) output, frame by frame" in printed
+    assert "tracking: motion source auto" in printed and "ego-motion per frame" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["mode"] == "track" and summary["tracking"]["enabled"] is True
+    (entry,) = summary["comparison"]
+    assert entry["kind"] == "positions" and entry["images"] == 5  # the 5 readable strips, in order
+    # The raw side is the plain --psdet run's.
+    assert main(["--psdet", str(root), "--drives", "all", "--device", "cpu", "--out", str(tmp_path / "raw")]) == 0
+    raw = json.loads((tmp_path / "raw" / "summary.json").read_text())["overall"]
+    assert entry["baseline"]["true_positives"] == raw["true_positives"]
+    assert entry["baseline"]["false_positives"] == raw["false_positives"]
+    assert sum(summary["motion_sources"].values()) == 5
+
+
+def test_bag_mode_scores_a_drive_and_its_tracks(tmp_path: Path, tiny_checkpoint: Path,
+                                                capsys: pytest.CaptureFixture) -> None:
+    from labcl_ros.bag.drive_bag import DriveBagConfig, write_drive_bag
+    from labcl_ros.data.synth.drive import DriveConfig
+
+    bag, out = tmp_path / "drive", tmp_path / "out"
+    write_drive_bag(bag, DriveConfig(frames=5, seed=2, turn="none"), DriveBagConfig())
+    params = tmp_path / "params.yaml"
+    params.write_text("labcl_node:\n  ros__parameters:\n    decode:\n      score_threshold: 0.05\n"
+                      "    tracking:\n      motion_source: odometry\n      confirm_hits: 2\n")
+    assert main(["--bag", str(bag), "--odom-topic", "/ground_truth/odom", "--checkpoint", str(tiny_checkpoint),
+                 "--device", "cpu", "--params", str(params), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "operating threshold: score >= 0.05" in printed
+    assert "junctions as tracks (py-motmetrics" in printed and "slots as tracks (py-motmetrics" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["tracking"]["motion_source"] == "odometry" and summary["tracking"]["confirm_hits"] == 2
+    assert [c["kind"] for c in summary["comparison"]] == ["junctions", "slots"]
+    assert all(c["images"] == 5 for c in summary["comparison"])
+    assert summary["motion_sources"]["odometry"] == 4
+    assert set(summary["mot"]) == {"junctions", "slots"}
+    # Tracking switched off in the params file: nothing tracked to score, one clear error.
+    params.write_text("labcl_node:\n  ros__parameters:\n    tracking:\n      enabled: false\n")
+    assert main(["--bag", str(bag), "--checkpoint", str(tiny_checkpoint), "--device", "cpu", "--params",
+                 str(params)]) == 2
+    assert "tracking.enabled is false" in capsys.readouterr().err
