@@ -4,19 +4,22 @@ model, which finds the painted junctions of these scenes.
 
 Each published junction track is matched to the drive's world junctions by its pixel position
 (the labels' marks and their `mark_ids`, within MATCH_PX): a world junction keeps one track ID
-in every frame it is seen in, and no track ID ever stands for two world junctions. Then: every
-odometry fault counted and recovered from, the tracking.* parameters refused with a reason or
-taken at run time, and the ego-motion from the images alone.
+in every frame it is seen in, and no track ID ever stands for two world junctions. Then: the
+tracks in the odometry frame, every odometry fault counted and recovered from, the ego-motion
+from the images alone (a drive with a black frame, a turning view), and the tracking.*
+parameters refused with a reason or taken at run time.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import sys
 from collections import defaultdict
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from nav_msgs.msg import Odometry
@@ -28,8 +31,9 @@ from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import Marker
 
 from labcl_ros.bag.drive_bag import write_drive_bag
-from labcl_ros.config import ConfigError
-from labcl_ros.data.synth.drive import DriveConfig
+from labcl_ros.bag.reader import Frame
+from labcl_ros.config import ConfigError, DetectorConfig
+from labcl_ros.data.synth.drive import DriveConfig, make_drive
 from labcl_ros.ros.messages import (
     JUNCTION_DTYPE,
     TRACK_JUNCTION_DTYPE,
@@ -127,10 +131,11 @@ class Identities:
         self.raw_missed += [(index, (float(u), float(v))) for u, v in raw_uv[lost]]
 
     @staticmethod
-    def _one_to_one(pairs: list[tuple[int, int, int]], what: str) -> None:
+    def _one_to_one(pairs: list[tuple[int, int, int]], what: str, from_frame: int) -> None:
         tracks_of, worlds_of = defaultdict(set), defaultdict(set)
-        for _, world, track in pairs:
-            tracks_of[world].add(track)
+        for frame, world, track in pairs:
+            if frame >= from_frame:
+                tracks_of[world].add(track)
             worlds_of[track].add(world)
         split = {world: tracks for world, tracks in tracks_of.items() if len(tracks) > 1}
         reused = {track: worlds for track, worlds in worlds_of.items() if len(worlds) > 1}
@@ -138,18 +143,13 @@ class Identities:
         assert not reused, f"track IDs standing for several world {what}s: {reused}"
 
     def check(self, from_frame: int = 0) -> None:
-        """From `from_frame` on one track ID per world junction and slot; in every frame no track
-        ID for two world junctions, and a track within MATCH_PX of every raw junction (the tracked
-        output never loses what the raw output has)."""
-        self._one_to_one([p for p in self.junctions if p[0] >= from_frame], "junction")
-        self._one_to_one([p for p in self.slots if p[0] >= from_frame], "slot")
-        for pairs, what in ((self.junctions, "junction"), (self.slots, "slot")):
-            worlds_of = defaultdict(set)
-            for _, world, track in pairs:
-                worlds_of[track].add(world)
-            assert all(len(worlds) == 1 for worlds in worlds_of.values()), f"a track ID reused for another {what}"
-        assert not self.raw_missed, f"junctions in the raw output but not in the tracks: {self.raw_missed}"
+        """From `from_frame` on, one track ID per world junction and slot; in every frame, no track
+        ID for a second world junction or slot, no ID both a junction's and a slot's, and a track
+        within MATCH_PX of every raw junction (the tracked output never loses what the raw output has)."""
+        self._one_to_one(self.junctions, "junction", from_frame)
+        self._one_to_one(self.slots, "slot", from_frame)
         assert not self.slot_track_ids & set().union(*self.junction_ids_by_frame.values())  # one ID counter
+        assert not self.raw_missed, f"junctions in the raw output but not in the tracks: {self.raw_missed}"
 
     def tracked_world_junctions(self) -> dict[int, int]:
         """Frames in which each world junction was tracked."""
@@ -159,8 +159,9 @@ class Identities:
         return dict(frames)
 
 
-def check_track_messages(player: DrivePlayer, stamp: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """tracks/* of one frame: the input stamp and frame_id, the clouds' fields, slot_poses in the
+def check_track_messages(player: DrivePlayer, stamp: tuple[int, int], frame_id: str = "base_link"
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """tracks/* of one frame: the input stamp, `frame_id`, the clouds' fields, slot_poses in the
     slot cloud's order, markers with id = track id; returns the junction and slot track points."""
     received = player.received
     junctions, slots = received["tracks/junctions"][stamp], received["tracks/parking_slots"][stamp]
@@ -168,7 +169,7 @@ def check_track_messages(player: DrivePlayer, stamp: tuple[int, int]) -> tuple[n
     raw_header = received["junctions"][stamp].header
     assert (raw_header.stamp.sec, raw_header.stamp.nanosec) == stamp and raw_header.frame_id == "base_link"
     for header in (junctions.header, slots.header, poses.header, *(m.header for m in markers.markers)):
-        assert header == raw_header
+        assert header.stamp == raw_header.stamp and header.frame_id == frame_id
     assert list(junctions.fields) == TRACK_JUNCTION_FIELDS and list(slots.fields) == TRACK_SLOT_FIELDS
     assert [f.name for f in junctions.fields][-4:] == ["track_id", "hits", "age_s", "state"]
     assert (junctions.point_step, slots.point_step) == (TRACK_JUNCTION_DTYPE.itemsize, TRACK_SLOT_DTYPE.itemsize)
@@ -217,6 +218,25 @@ def test_a_drive_with_odometry_keeps_one_id_per_world_junction(player_factory, r
         len(recording.odometry_before(k)) for k in range(frames - 1))
     assert not [key for key in values if key.startswith("odometry_") and key != "odometry_accepted"]
     assert values["tracks_unpublished"] == "0" and int(values["tracks"]) > 0
+
+
+def test_tracks_in_the_odometry_frame_lie_on_the_world_junctions(player_factory, recording: Recording) -> None:
+    """tracking.output_frame odometry: tracks/* in the odometry's frame ("odom", the drive's world
+    frame, exact odometry here), so each track lies where its world junction is, in every frame."""
+    player = player_factory(**{"tracking.output_frame": "odometry"})
+    world_xy = make_drive(DRIVE).world.junction_xy
+    identities = Identities()
+    for index, frame in enumerate(recording.frames):
+        stamp = player.play(frame, recording.odometry_before(index))
+        tracks, slots = check_track_messages(player, stamp, frame_id="odom")
+        identities.add(index, frame.label, tracks, slots, raw_junctions(player, stamp))
+        world = world_ids(frame.label, np.stack([tracks["u"], tracks["v"]], axis=1))
+        matched = world >= 0
+        assert matched.sum() >= 4
+        np.testing.assert_allclose(np.stack([tracks["x"], tracks["y"]], axis=1)[matched], world_xy[world[matched]],
+                                   atol=MATCH_PX * DetectorConfig().geometry.metres_per_pixel)
+    identities.check()
+    player.diagnostics_when({"frames_processed": str(len(recording.frames)), "tracks_unpublished": "0"})
 
 
 # Odometry faults ------------------------------------------------------------------------
@@ -332,6 +352,43 @@ def test_image_motion_carries_the_tracks_without_odometry(player_factory, record
                              "motion_unknown: first_frame": "1", "motion_unknown: image: too little ground": "1",
                              "motion_unknown: image: previous frame: too little ground": "1",
                              "track_resets": "0", "odometry_accepted": "0"})
+
+
+TURN_DEG, AHEAD_PX = 2.0, 8.0  # per frame: 10 px at the middle of the border, plus 8 px ahead
+
+
+def turned(frame: Frame, step: int) -> Frame:
+    """The frame's view as the car would see it after turning by TURN_DEG and moving ahead by
+    AHEAD_PX `step` times (about base_link at the image centre), with its label's marks moved the
+    same way; the corners the view leaves are black."""
+    height, width = frame.image.shape[:2]
+    matrix = cv2.getRotationMatrix2D((width / 2, height / 2), step * TURN_DEG, 1.0)
+    matrix[1, 2] += step * AHEAD_PX
+    image = cv2.warpAffine(frame.image, matrix, (width, height), flags=cv2.INTER_LINEAR, borderValue=(0, 0, 0))
+    marks = np.array(frame.label["marks"], dtype=np.float64).reshape(-1, 5)
+    moved = marks.copy()
+    moved[:, :2] = marks[:, :2] @ matrix[:, :2].T + matrix[:, 2]
+    label = dict(frame.label, marks=moved.tolist())
+    return dataclasses.replace(frame, image=image, label=label)
+
+
+def test_image_motion_follows_a_turning_and_moving_view(player_factory, recording: Recording) -> None:
+    """One view of the drive turned and moved a little more in every frame: the image motion
+    follows the turn (no correction by the junctions was needed here), so the tracks keep their
+    IDs on the junctions."""
+    player = player_factory(**{"tracking.motion_source": "image"})
+    identities = Identities()
+    steps = 10
+    for step in range(steps):
+        frame = turned(dataclasses.replace(recording.frames[4], sec=recording.frames[step].sec,
+                                           nanosec=recording.frames[step].nanosec), step)
+        stamp = player.play(frame, image=frame.image)
+        tracks, slots = check_track_messages(player, stamp)
+        identities.add(step, frame.label, tracks, slots, raw_junctions(player, stamp))
+    identities.check()
+    assert sum(count >= steps - 1 for count in identities.tracked_world_junctions().values()) >= 4
+    player.diagnostics_when({"frames_processed": str(steps), "motion_image": str(steps - 1), "track_resets": "0",
+                             "motion_corrected_by_junctions": "0", "motion_from_junctions_only": "0"})
 
 
 # Parameters -----------------------------------------------------------------------------
