@@ -26,6 +26,7 @@ NODE_NAMESPACE = "/labcl_bench"
 NODE_START_TIMEOUT_S = 120.0
 NODE_ANSWER_TIMEOUT_S = 60.0  # per frame, on a busy machine; each wait ends with the answer
 STOP_TIMEOUT_S = 10.0
+DIAGNOSTICS_TIMEOUT_S = 5.0  # the node reports once a second
 NS = 1_000_000_000
 
 
@@ -59,6 +60,7 @@ def node_latency(checkpoint: Path, frames: Sequence[np.ndarray], encoding: str, 
     this one only when it starts its first participant here: Fast DDS reads it once per process.
     `export_cache` replaces the node's ONNX export cache folder."""
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image, PointCloud2
@@ -103,7 +105,16 @@ def node_latency(checkpoint: Path, frames: Sequence[np.ndarray], encoding: str, 
             answered.setdefault(stamp.sec * NS + stamp.nanosec, []).append(time.perf_counter())
             lock.notify_all()
 
+    diagnostics: list[tuple[float, dict[str, str]]] = []  # (received, the node's key/values)
+
+    def on_diagnostics(message: DiagnosticArray) -> None:
+        with lock:
+            diagnostics.extend((time.perf_counter(), {v.key: v.value for v in status.values})
+                               for status in message.status)
+            lock.notify_all()
+
     qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+    node.create_subscription(DiagnosticArray, topics["diagnostics"], on_diagnostics, QoSProfile(depth=10))
     publisher = node.create_publisher(Image, topics["image"], QoSProfile(depth=1,
                                                                          reliability=ReliabilityPolicy.RELIABLE))
     for name in answers:
@@ -158,6 +169,12 @@ def node_latency(checkpoint: Path, frames: Sequence[np.ndarray], encoding: str, 
                                                f"{NODE_ANSWER_TIMEOUT_S} s")
                 if index > warmup:
                     closed.append(latency(index))
+            # The node's own figures over its last frames (the probes, the warm-up and the closed
+            # loop): from a report made after the closed loop ended.
+            ended = time.perf_counter()
+            with lock:
+                lock.wait_for(lambda: any(at > ended for at, _ in diagnostics), DIAGNOSTICS_TIMEOUT_S)
+                in_node = next((values for at, values in diagnostics if at > ended), None)
             first = warmup + runs + 1
             period = 1.0 / rate_hz
             start = time.perf_counter()
@@ -178,6 +195,7 @@ def node_latency(checkpoint: Path, frames: Sequence[np.ndarray], encoding: str, 
     return {
         "closed_loop_ms": closed_timing.as_dict(),
         "closed_loop_fps": 1e3 / closed_timing.median_ms,
+        "in_node_median_ms": _in_node(in_node),
         "open_loop": {"rate_hz": rate_hz, "sent": runs, "answered": len(open_loop),
                       "answered_per_second": len(open_loop) / (finished - start),
                       **({"latency_ms": Timing.of(open_loop).as_dict()} if open_loop else {})},
@@ -189,3 +207,14 @@ def node_latency(checkpoint: Path, frames: Sequence[np.ndarray], encoding: str, 
         "fastdds_profile": str(profile) if transport else "Fast DDS defaults",
     }
 
+
+
+def _in_node(values: dict[str, str] | None) -> dict[str, float] | str:
+    """The node's medians from its /diagnostics: receipt of a frame to its last output published,
+    and Detector.detect alone."""
+    if values is None:
+        return f"not reported within {DIAGNOSTICS_TIMEOUT_S:.0f} s"
+    try:
+        return {"frame": float(values["latency_median_ms"]), "detect": float(values["detect_median_ms"])}
+    except (KeyError, ValueError) as exc:
+        return f"not in the node's diagnostics ({exc})"

@@ -163,7 +163,10 @@ def format_report(report: dict[str, Any]) -> str:
         lines += ["", f"node      {node['image']}, {node['frames']} frames in turn, {node['backend']} backend, "
                       f"published to its outputs received (Fast DDS profile: {node['fastdds_profile']}):"]
         for mode, run in node["by_tracking"].items():
-            closed, open_loop = run["closed_loop_ms"], run["open_loop"]
+            closed, open_loop, in_node = run["closed_loop_ms"], run["open_loop"], run["in_node_median_ms"]
+            if isinstance(in_node, dict):
+                in_node = (f"frame received to last output published {in_node['frame']:.2f} ms, detect "
+                           f"{in_node['detect']:.2f} ms")
             lines += [
                 f"  tracking {mode:3s} ({', '.join(run['answers'])}):",
                 f"          closed loop {closed['median_ms']:.2f} ms median, {closed['p95_ms']:.2f} ms p95 "
@@ -171,6 +174,7 @@ def format_report(report: dict[str, Any]) -> str:
                 f"          open loop at {open_loop['rate_hz']:.0f} Hz: {open_loop['answered']} of {open_loop['sent']} "
                 f"answered, {open_loop['answered_per_second']:.1f} per second"
                 + (f", {open_loop['latency_ms']['median_ms']:.2f} ms median" if "latency_ms" in open_loop else ""),
+                f"          in the node (its /diagnostics, medians): {in_node}",
                 "          added over the same stages in this process: "
                 + (f"{run['added_over_detector_median_ms']:.2f} ms median" if run["added_over_detector_median_ms"]
                    is not None else f"not compared (the node ran the {run['backend']} backend)")

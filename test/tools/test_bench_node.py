@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -49,6 +50,8 @@ def test_node_runs_with_tracking_on_and_off(tiny_checkpoint, tmp_path, capsys):
         assert run["closed_loop_ms"]["runs"] == 3 and run["closed_loop_fps"] > 0
         assert 1 <= run["open_loop"]["answered"] <= 3 and isinstance(run["added_over_detector_median_ms"], float)
         assert run["frames"] == 4  # a drive as long as warm-up and runs, sent in turn
+        in_node = run["in_node_median_ms"]  # from the node's /diagnostics
+        assert 0 < in_node["detect"] <= in_node["frame"] and math.isfinite(in_node["frame"])
     lines = capsys.readouterr().out.splitlines()
     on = next(k for k, line in enumerate(lines) if line.startswith("  tracking on "))
     off = next(k for k, line in enumerate(lines) if line.startswith("  tracking off"))
