@@ -22,6 +22,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from labcl_ros.config import DetectorConfig
+from labcl_ros.detector import Detection, image_slots
 from labcl_ros.geometry import direction_from_pixels, pixel_yaw_to_vehicle, slot_geometry, vehicle_to_pixels
 from labcl_ros.slots import slot_depths
 from labcl_ros.structures import SHAPE_L, SHAPE_T, Junctions, Slots
@@ -390,27 +391,18 @@ class Tracker:
         config, tracks = self.config, self._junctions
         alive = {int(track_id): row for row, track_id in enumerate(tracks.track_id)}
         seen: set[tuple[int, int]] = set()
-        into = apply(np.array([0.0, 0.0, self._pose[2]]),
-                     np.stack([np.cos(detections.slots.yaw), np.sin(detections.slots.yaw)], axis=1))
         detection_ids = tracks.track_id[track_of]  # every detection has a track by now
         for k in range(detections.slot_count):
             key = (int(detection_ids[detections.slot_a[k]]), int(detection_ids[detections.slot_b[k]]))
-            score, kind = float(detections.slot_score[k]), int(detections.slot_kind[k])
-            slot = self._slots.get(key)
-            if slot is None:
-                slot = self._slots[key] = _SlotTrack(self._next_id, into[k].copy(), np.zeros(3), score, 0, 0, 0,
-                                                     TENTATIVE, stamp_ns, stamp_ns)
-                self._next_id += 1
-            else:
-                gain = 1.0 / min(slot.hits + 1, 10)
-                slot.into = _normalised((1.0 - gain) * slot.into + gain * into[k])
-            slot.kind_votes[kind] += score
-            slot.score = max(slot.score, score)
-            slot.hits += 1
-            slot.last_seen_ns = slot.coast_from_ns = stamp_ns
-            if confirming_slots[k] or slot.state != TENTATIVE:
-                slot.state = CONFIRMED
+            self._observe_slot(key, detections.slots.yaw[k], float(detections.slot_score[k]),
+                               int(detections.slot_kind[k]), bool(confirming_slots[k]), stamp_ns)
             seen.add(key)
+        # DMPR-PS's rules on the junction tracks in view: a slot whose junction was missed in this
+        # frame (or never paired in the same frame) is still seen, as the slot of its two tracks.
+        for key, yaw, score, kind in self._slots_of_tracks(detections.image_size):
+            if key not in seen:
+                self._observe_slot(key, yaw, score, kind, False, stamp_ns)
+                seen.add(key)
         full = (1 << config.confirm_window) - 1
         for key, slot in list(self._slots.items()):
             rows = (alive.get(key[0]), alive.get(key[1]))
@@ -440,6 +432,46 @@ class Tracker:
             missed_in_view = in_view and (stamp_ns - slot.coast_from_ns) / NS > config.coast_s
             if slot.state == COASTING and (missed_in_view or since_seen > config.out_of_view_s):
                 del self._slots[key]
+
+    def _observe_slot(self, key: tuple[int, int], yaw: float, score: float, kind: int, confirming: bool,
+                      stamp_ns: int) -> None:
+        """One sighting of the slot between junction tracks `key` (its direction `yaw` in the vehicle frame)."""
+        into = np.array([np.cos(yaw + self._pose[2]), np.sin(yaw + self._pose[2])])
+        slot = self._slots.get(key)
+        if slot is None:
+            slot = self._slots[key] = _SlotTrack(self._next_id, into, np.zeros(3), score, 0, 0, 0, TENTATIVE,
+                                                 stamp_ns, stamp_ns)
+            self._next_id += 1
+        else:
+            gain = 1.0 / min(slot.hits + 1, 10)
+            slot.into = _normalised((1.0 - gain) * slot.into + gain * into)
+        slot.kind_votes[kind] += score
+        slot.score = max(slot.score, score)
+        slot.hits += 1
+        slot.last_seen_ns = slot.coast_from_ns = stamp_ns
+        if confirming or slot.state != TENTATIVE:
+            slot.state = CONFIRMED
+
+    def _slots_of_tracks(self, image_size: tuple[int, int]) -> list[tuple[tuple[int, int], float, float, int]]:
+        """The slots the rules find among the confirmed and coasting junction tracks in view:
+        (track IDs, direction into the slot in the vehicle frame, score, kind) each."""
+        tracks = self._junctions
+        rows = np.nonzero(tracks.in_view & (tracks.state != TENTATIVE))[0]
+        if len(rows) < 2:
+            return []
+        width, height = image_size
+        xy = apply(inverse(self._pose), tracks.xy[rows])
+        u, v = vehicle_to_pixels(xy[:, 0], xy[:, 1], self.detector.geometry, image_size)
+        yaw = wrap(np.arctan2(tracks.direction[rows, 1], tracks.direction[rows, 0]) - self._pose[2])
+        junctions = Junctions(u / width, v / height, direction_from_pixels(pixel_yaw_to_vehicle(yaw), image_size),
+                              tracks.shape_votes[rows].argmax(axis=1), tracks.score[rows])
+        slots = image_slots(junctions, image_size, self.detector)
+        if len(slots) == 0:
+            return []
+        into = VehicleFrame.from_detection(Detection(junctions, slots, image_size), self.detector).slots.yaw
+        ids = tracks.track_id[rows]
+        return [((int(ids[a]), int(ids[b])), float(y), float(score), int(kind))
+                for a, b, y, score, kind in zip(slots.a, slots.b, into, slots.score, slots.kind)]
 
     # Output -------------------------------------------------------------------------------
 

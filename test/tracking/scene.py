@@ -38,8 +38,10 @@ def world() -> tuple[np.ndarray, np.ndarray]:
 
 
 def _slot_pairs(points: np.ndarray) -> list[tuple[int, int]]:
+    """Neighbours in a row, ordered as DMPR-PS's rules order them (the slot to the left of a to b)."""
     per_row = len(points) // 2
-    return [(row * per_row + k, row * per_row + k + 1) for row in (0, 1) for k in range(per_row - 1)]
+    return [(row * per_row + k, row * per_row + k + 1)[::1 if row == 0 else -1]
+            for row in (0, 1) for k in range(per_row - 1)]
 
 
 def drive(frames: int, rng: np.random.Generator, speed: float = 3.0, rate: float = 10.0, recall: float = 0.75,

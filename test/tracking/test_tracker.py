@@ -285,3 +285,25 @@ def test_the_raw_result_is_the_detection_at_the_operating_threshold():
 def test_bad_settings_are_refused_with_their_name(change, message):
     with pytest.raises(ConfigError, match=message):
         TrackingConfig(**change).validate()
+
+
+def test_a_slot_never_seen_whole_in_one_frame_is_found_from_its_junction_tracks():
+    """Each frame sees only one end of each slot (the ends take turns): the raw output has no slot,
+    the rules on the junction tracks find them, with stable IDs. (2 of 4 frames keeps every
+    junction track shown while its end is not seen.)"""
+    frames = scene.drive(16, np.random.default_rng(11), speed=0.0, recall=1.0, false_rate=0.0, weak_share=0.0)
+    for k, frame in enumerate(frames):
+        keep = np.nonzero(frame.world_id % 2 == k % 2)[0]  # even world IDs in even frames, odd in odd
+        detection = dataclasses.replace(frame.detection, junctions=frame.detection.junctions.select(keep),
+                                        slots=type(frame.detection.slots).empty())
+        frames[k] = dataclasses.replace(frame, detection=detection, world_id=frame.world_id[keep])
+    tracking = TrackingConfig(motion_source="odometry", candidate_threshold=0.5, confirm_hits=2, confirm_window=4)
+    _, results = _run(frames, tracking)
+    assert all(len(r.detection.slots) == 0 for r in results)
+    last = results[-1].tracks
+    assert last.frame.slot_count >= 2
+    world = _world_id_of(frames[-1], last.frame.xy)
+    pairs = {(int(world[a]), int(world[b])) for a, b in zip(last.frame.slot_a, last.frame.slot_b)}
+    assert all(abs(a - b) == 1 for a, b in pairs)  # neighbours in a row, as the rules pair them
+    ids = [set(r.tracks.slots.track_id.tolist()) for r in results[-4:]]
+    assert ids[0] == ids[1] == ids[2] == ids[3]
