@@ -330,27 +330,30 @@ def test_odometry_faults_are_counted_and_recovered_from(player_factory, recordin
 
 # Image motion ---------------------------------------------------------------------------
 
-BLACK_AT = 8
+BLACK_AT, UNIFORM_AT = 6, 10
 
 
 def test_image_motion_carries_the_tracks_without_odometry(player_factory, recording: Recording) -> None:
     """tracking.motion_source image and no odometry at all: the motion between the drive's frames
-    comes from the images; a black frame (a camera glitch) leaves the motion unknown for it and
-    the next one, and the tracks coast over it on the last velocity instead of starting again."""
+    comes from the images; a black frame (a camera glitch) and a uniform one (no ground in view)
+    leave the motion unknown for them and the next frame, and the tracks coast over them on the
+    last velocity instead of starting again."""
     player = player_factory(**{"tracking.motion_source": "image"})
     identities = Identities()
     frames = recording.frames[:16]
     for index, frame in enumerate(frames):
-        black = np.zeros_like(frame.image) if index == BLACK_AT else None
-        stamp = player.play(frame, image=black)
+        glitch = {BLACK_AT: 0, UNIFORM_AT: 128}.get(index)
+        stamp = player.play(frame, image=None if glitch is None else np.full_like(frame.image, glitch))
         tracks, slots = check_track_messages(player, stamp)
         identities.add(index, frame.label, tracks, slots, raw_junctions(player, stamp))
-    identities.check()  # one ID per world junction, over the black frame too
+    identities.check()  # one ID per world junction, over both bad frames too
     assert sum(count >= 10 for count in identities.tracked_world_junctions().values()) >= 4
-    # Every pair of real frames gave image motion; the black frame and the one after it none.
-    player.diagnostics_when({"frames_processed": str(len(frames)), "motion_image": str(len(frames) - 3),
+    # Every pair of real frames gave image motion; each bad frame and the one after it none.
+    player.diagnostics_when({"frames_processed": str(len(frames)), "motion_image": str(len(frames) - 5),
                              "motion_unknown: first_frame": "1", "motion_unknown: image: too little ground": "1",
                              "motion_unknown: image: previous frame: too little ground": "1",
+                             "motion_unknown: image: uniform frame": "1",
+                             "motion_unknown: image: previous frame: uniform frame": "1",
                              "track_resets": "0", "odometry_accepted": "0"})
 
 
