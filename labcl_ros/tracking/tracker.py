@@ -165,13 +165,15 @@ class Tracker:
         """Junction and slot tracks held now, in every state."""
         return len(self._junctions) + len(self._slots)
 
-    def reset(self) -> None:
-        """Start afresh: every track deleted; IDs go on counting."""
+    def reset(self, keep_velocity: bool = False) -> None:
+        """Start afresh: every track deleted; IDs go on counting. `keep_velocity` after a cut: the
+        scene changed, the car did not, so the next frames can still be predicted and checked."""
         self._junctions = _Junctions()
         self._slots = {}
         self._pose = IDENTITY.copy()
-        self._velocity = None
-        self._last_known_ns = None
+        if not keep_velocity:
+            self._velocity = None
+            self._last_known_ns = None
         self.resets += 1
 
     def update(self, detections: VehicleFrame, confirming: np.ndarray, confirming_slots: np.ndarray,
@@ -235,7 +237,7 @@ class Tracker:
         if motion.cut or predicted is None:
             had_tracks = len(self._junctions) > 0
             if had_tracks or motion.cut:
-                self.reset()
+                self.reset(keep_velocity=motion.cut)
             return had_tracks
         self._pose = predicted  # unknown for now: coasting on the last velocity
         return False
@@ -248,7 +250,7 @@ class Tracker:
         tracks = self._junctions
         if self.config.correction_m <= 0 or len(anchors) < MIN_ANCHORS or len(tracks) < MIN_ANCHORS:
             return np.zeros(2), 0
-        established = (tracks.state != TENTATIVE) & (tracks.hits >= 2)
+        established = tracks.state != TENTATIVE  # confirmed by a raw detection at least once
         predicted = apply(inverse(pose), tracks.xy[established])
         if len(predicted) < MIN_ANCHORS:
             return np.zeros(2), 0
