@@ -52,7 +52,7 @@ def node_latency(checkpoint: Path, frames: Sequence[np.ndarray], encoding: str, 
     with `tracking` (the node's default) its track junctions and slots too.
 
     `frames` are sent in turn, over and over, stamped at `rate_hz` (a drive, so that the
-    tracker sees the car move; the image motion sees a cut where the sequence starts again).
+    tracker sees the car move; where the sequence starts again, the car jumps back).
     Closed loop first (the next frame goes out when the last one is answered: pure latency),
     then open loop at `rate_hz` (camera-like: how many frames are answered, and how late).
     Topics live under /labcl_bench, so a live node in the same ROS domain is never fed. Both
