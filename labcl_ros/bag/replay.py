@@ -16,7 +16,6 @@ read before the break are finished and kept, and the summary says so.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import sys
 import time
@@ -38,18 +37,15 @@ from labcl_ros.config import DetectorConfig
 from labcl_ros.data.labels import prediction_dict, write_json
 from labcl_ros.detector import Detection, Detector
 from labcl_ros.ros.messages import (
+    TRACK_MESSAGES,
     junction_cloud,
     parking_slot_cloud,
     raw_image,
     slot_markers,
     slot_pose_array,
-    track_junction_cloud,
-    track_markers,
-    track_pose_array,
-    track_slot_cloud,
 )
 from labcl_ros.tracking.config import TrackingConfig
-from labcl_ros.tracking.pipeline import FrameResult, TrackingPipeline
+from labcl_ros.tracking.pipeline import FrameResult, TrackingPipeline, published_tracks
 from labcl_ros.tracking.tracker import TrackedFrame
 from labcl_ros.visualization import draw_detection
 
@@ -238,14 +234,13 @@ class _Stream:
     def output_tracks(self, result: FrameResult) -> tuple[TrackedFrame, str | None] | None:
         """The tracks in the frame they are published in, with its frame_id (None: the node's
         `frame_id`); None when output_frame is odometry and this frame has no odometry pose."""
-        tracks = result.tracks
-        if self.pipeline.tracking.output_frame == "vehicle":
-            return tracks, None
-        if result.motion.odometry_pose is None:
+        output_frame = self.pipeline.tracking.output_frame
+        tracks = published_tracks(result, output_frame)
+        if tracks is None:
             self.unpublished += 1
             return None
-        moved = dataclasses.replace(tracks, frame=tracks.frame.transformed(result.motion.odometry_pose))
-        return moved, self.odometry.frame_id if self.odometry is not None else None
+        odometry_frame = self.odometry.frame_id if self.odometry is not None else None
+        return tracks, odometry_frame if output_frame == "odometry" else None
 
     def summarise(self, summary: ReplaySummary) -> None:
         if not self.pipeline.tracking.enabled:
@@ -273,10 +268,8 @@ def _process(batch: Sequence[Frame], detector: Detector, stream: _Stream, out: B
         if published is not None:
             tracks, frame_id = published
             track_header = Header(stamp=header.stamp, frame_id=frame_id or options.frame_id)
-            for topic, build_tracks in ((TRACK_JUNCTIONS_TOPIC, track_junction_cloud),
-                                        (TRACK_PARKING_SLOTS_TOPIC, track_slot_cloud),
-                                        (TRACK_SLOT_POSES_TOPIC, track_pose_array), (TRACK_SLOTS_TOPIC, track_markers)):
-                out.write(topic, frame.log_time, serialize_message(build_tracks(tracks, track_header)))
+            for topic, _, build_tracks in TRACK_MESSAGES:
+                out.write(f"/{topic}", frame.log_time, serialize_message(build_tracks(tracks, track_header)))
         annotated = draw_detection(frame.image, detection) if outputs.wants_drawing else None
         if options.debug_image:
             out.write(DEBUG_IMAGE_TOPIC, frame.log_time, serialize_message(raw_image(annotated, header, "bgr8")))

@@ -8,6 +8,7 @@ serialises exactly these messages, so a replayed bag cannot be told from the nod
 from __future__ import annotations
 
 import array
+from collections.abc import Callable
 
 import numpy as np
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion
@@ -209,6 +210,16 @@ def track_markers(tracks: TrackedFrame, header: Header) -> MarkerArray:
     """As `slot_markers`, with marker id = track id (RViz keeps a track's marker from frame to
     frame) and a text marker with each slot track's ID (ns 'slot_ids')."""
     return _markers(tracks.frame, header, tracks.slots.track_id, tracks.junctions.track_id, labelled=True)
+
+
+# The track topics (relative names, as the node publishes them), their types and builders, in
+# publishing order: the node and bag replay both go through this table.
+TRACK_MESSAGES: tuple[tuple[str, type, Callable[[TrackedFrame, Header], object]], ...] = (
+    ("tracks/junctions", PointCloud2, track_junction_cloud),
+    ("tracks/parking_slots", PointCloud2, track_slot_cloud),
+    ("tracks/slot_poses", PoseArray, track_pose_array),
+    ("tracks/slots", MarkerArray, track_markers),
+)
 
 
 def raw_image(image_bgr: np.ndarray, header: Header, encoding: str = "bgr8", padding: int = 0) -> Image:

@@ -13,7 +13,6 @@ by `LabclNode`, which runs the first two in its constructor, and by the managed
 
 from __future__ import annotations
 
-import dataclasses
 import gc
 import threading
 import time
@@ -40,18 +39,15 @@ from labcl_ros.geometry import quaternion_yaw
 from labcl_ros.imaging import ImageDecodeError, decode_compressed, decode_raw
 from labcl_ros.ros.diagnostics import FrameStatistics, diagnostic_array
 from labcl_ros.ros.messages import (
+    TRACK_MESSAGES,
     debug_image,
     junction_cloud,
     parking_slot_cloud,
     slot_markers,
     slot_pose_array,
-    track_junction_cloud,
-    track_markers,
-    track_pose_array,
-    track_slot_cloud,
 )
 from labcl_ros.ros.parameters import NODE_NAME, PARAMETERS, PARAMETERS_BY_NAME, NodeSettings, settings_from_values
-from labcl_ros.tracking.pipeline import FrameResult, TrackingPipeline
+from labcl_ros.tracking.pipeline import FrameResult, TrackingPipeline, published_tracks
 
 DIAGNOSTICS_PERIOD_S = 1.0
 QOS_CHECK_PERIOD_S = 0.5
@@ -176,10 +172,8 @@ class SlotDetectionMixin:
         self._parking_slots = self._output(PointCloud2, "parking_slots", OUTPUT_QOS)
         self._slot_poses = self._output(PoseArray, "slot_poses", OUTPUT_QOS)
         self._slots = self._output(MarkerArray, "slots", OUTPUT_QOS)
-        self._track_junctions = self._output(PointCloud2, "tracks/junctions", OUTPUT_QOS)
-        self._track_parking_slots = self._output(PointCloud2, "tracks/parking_slots", OUTPUT_QOS)
-        self._track_slot_poses = self._output(PoseArray, "tracks/slot_poses", OUTPUT_QOS)
-        self._track_slots = self._output(MarkerArray, "tracks/slots", OUTPUT_QOS)
+        self._track_outputs = [(self._output(message_type, topic, OUTPUT_QOS), build)
+                               for topic, message_type, build in TRACK_MESSAGES]
         self._debug_image = self._output(Image, "debug_image", QoSProfile(depth=1))
 
     def _output(self, message_type: type, topic: str, qos: QoSProfile) -> Publisher:
@@ -400,17 +394,15 @@ class SlotDetectionMixin:
     def _publish_tracks(self, result: FrameResult, header: Header) -> None:
         """The tracks at the image's stamp, in `frame_id`, or with `tracking.output_frame`
         odometry in the odometry's frame (a frame without an odometry pose publishes no tracks)."""
-        tracks = result.tracks
-        if self._settings.tracking.output_frame == "odometry":
-            if result.motion.odometry_pose is None:
-                self._tracks_unpublished += 1
-                return
-            tracks = dataclasses.replace(tracks, frame=tracks.frame.transformed(result.motion.odometry_pose))
+        output_frame = self._settings.tracking.output_frame
+        tracks = published_tracks(result, output_frame)
+        if tracks is None:
+            self._tracks_unpublished += 1
+            return
+        if output_frame == "odometry":
             header = Header(stamp=header.stamp, frame_id=self._odometry_frame)
-        self._track_junctions.publish(track_junction_cloud(tracks, header))
-        self._track_parking_slots.publish(track_slot_cloud(tracks, header))
-        self._track_slot_poses.publish(track_pose_array(tracks, header))
-        self._track_slots.publish(track_markers(tracks, header))
+        for publisher, build in self._track_outputs:
+            publisher.publish(build(tracks, header))
 
     # Diagnostics and shutdown -------------------------------------------------------------
 

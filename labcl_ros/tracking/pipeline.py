@@ -33,6 +33,16 @@ class FrameResult:
     timings: dict[str, float] = field(default_factory=dict)  # seconds: motion, tracking
 
 
+def published_tracks(result: FrameResult, output_frame: str) -> TrackedFrame | None:
+    """The tracks in the frame they are published in: this frame's vehicle frame, or with
+    output_frame "odometry" the odometry's (None when this stamp has no odometry pose)."""
+    if output_frame == "vehicle":
+        return result.tracks
+    if result.motion is None or result.motion.odometry_pose is None:
+        return None
+    return dataclasses.replace(result.tracks, frame=result.tracks.frame.transformed(result.motion.odometry_pose))
+
+
 def candidate_config(config: DetectorConfig, tracking: TrackingConfig) -> DetectorConfig:
     """The detector configuration that decodes every junction the tracker may use."""
     if not tracking.enabled or tracking.candidate_threshold >= config.decode.score_threshold:
