@@ -197,13 +197,13 @@ def track_message_builder() -> Callable[[TrackedFrame], None] | str:
     try:
         from std_msgs.msg import Header
 
-        from labcl_ros.ros.messages import track_junction_cloud, track_markers, track_pose_array, track_slot_cloud
+        from labcl_ros.ros.messages import TRACK_MESSAGES
     except ImportError as exc:
         return f"not measured: ROS messages cannot be imported ({exc})"
     header = Header(frame_id="base_link")
 
     def build(tracks: TrackedFrame) -> None:
-        for make in (track_junction_cloud, track_slot_cloud, track_pose_array, track_markers):
+        for _, _, make in TRACK_MESSAGES:
             make(tracks, header)
 
     return build
