@@ -7,7 +7,7 @@ light model, 30 s of compilation at start) and TorchScript freeze + optimize_for
 (within 10 % of fused BN + channels_last, and TorchScript is deprecated in torch 2.13).
 
 'auto' (the default) runs ONNX Runtime on the CPU: in fp32 it beat torch's best fp32 options on
-both CPUs measured (README, Speed). The export it needs is cached between starts (`onnx_cache_file`)
+both CPUs measured (docs/speed.md). The export it needs is cached between starts (`onnx_cache_file`)
 and checked against torch before use, so a stale or damaged file is exported again, never run.
 """
 

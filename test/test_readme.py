@@ -90,6 +90,8 @@ PATHS = {
     "data_synth/train": "data/synth",  # the shipped model's data sets (The shipped model section)
     "data_synth/test": "data/synth",
     "data_synth": "data/synth",
+    # One real frame as a timing view (labcl_bench --image): the demo's annotated frame stands in.
+    "../shared/real_samples/20160725-5-652.jpg": str(REPO_ROOT / "docs" / "demo_frame.png"),
     "../shared/real_samples": "data/synth",
     "/tmp/synth_2000": "synth_2000",
     "../shared/psdet": "psdet",  # the PSDet copy beside a clone: a few written strips in its layout
