@@ -182,7 +182,7 @@ class Tracker:
         `confirming` (bool per junction) and `confirming_slots` (bool per slot) mark those of the
         raw output, which confirm their tracks at once."""
         previous_pose = self._pose.copy()
-        reset = self._move(stamp_ns, motion, detections.xy[confirming], detections.image_size)
+        reset = self._move(stamp_ns, motion, detections.xy[confirming])
         step_m = 0.0 if reset else distance(between(previous_pose, self._pose))
         tracks = self._junctions
         std = np.sqrt(tracks.variance) + self.config.drift_per_m * step_m
@@ -202,7 +202,7 @@ class Tracker:
 
     # Motion -------------------------------------------------------------------------------
 
-    def _move(self, stamp_ns: int, motion: Motion, anchors: np.ndarray, image_size: tuple[int, int]) -> bool:
+    def _move(self, stamp_ns: int, motion: Motion, anchors: np.ndarray) -> bool:
         """Carry the world pose by the motion, corrected by the junctions: the raw detections
         (`anchors`, vehicle frame) are precise fixed points, so the shift that puts the established
         tracks onto them mends the motion's error, and where the motion is unknown, or the images
@@ -220,7 +220,7 @@ class Tracker:
         else:
             predicted = None
         if predicted is not None:
-            correction, inliers = self._junction_correction(predicted, anchors, image_size)
+            correction, inliers = self._junction_correction(predicted, anchors)
             # Below what the anchors' own scatter gives, a shift would only add their noise.
             noise = 2.0 * self.config.measurement_sigma_m / np.sqrt(max(inliers, 1))
             if inliers >= MIN_ANCHORS and np.linalg.norm(correction) > noise:
@@ -242,8 +242,7 @@ class Tracker:
         self._pose = predicted  # unknown for now: coasting on the last velocity
         return False
 
-    def _junction_correction(self, pose: np.ndarray, anchors: np.ndarray,
-                             image_size: tuple[int, int]) -> tuple[np.ndarray, int]:
+    def _junction_correction(self, pose: np.ndarray, anchors: np.ndarray) -> tuple[np.ndarray, int]:
         """The shift (vehicle frame) that puts the most established tracks within
         `measurement_sigma_m` x 3 of an anchor, searched among the track-to-anchor offsets up to
         `correction_m`, refined as the mean of its inliers' offsets; and how many anchors it fits."""
