@@ -153,7 +153,10 @@ class ImageMotionEstimator:
     def __init__(self, config: ImageMotionConfig | None = None) -> None:
         self.config = (config or ImageMotionConfig()).validate()
         self._previous: _Frame | None = None
-        self._last_motion: np.ndarray | None = None  # working-size 2 x 3 of the last good pair
+        # Working-size 2 x 3 of the last good pair. A refused pair keeps it as the next guess: the
+        # car moves on smoothly past a frame that could not be matched, and at 70 to 110 px a frame
+        # KLT finds the ground again only from a guess.
+        self._last_motion: np.ndarray | None = None
 
     def reset(self) -> None:
         self._previous = None
@@ -167,10 +170,7 @@ class ImageMotionEstimator:
         previous, self._previous = self._previous, frame
         if previous is None:
             return None
-        motion = self._pair(previous, frame)
-        if not motion.ok:
-            self._last_motion = None
-        return motion
+        return self._pair(previous, frame)
 
     def _pair(self, previous: _Frame, current: _Frame) -> ImageMotion:
         if current.shape[:2] != previous.shape[:2]:
