@@ -35,6 +35,7 @@ import numpy as np
 from labcl_ros.cpu_features import cpu_name
 from labcl_ros.data.psdet import DEFAULT_VAL_DRIVES, STRIP_HEIGHT, STRIP_WIDTH, find_strips, load_strips, split_by_drive
 from labcl_ros.harness.inference import bench_image
+from labcl_ros.harness.tracking import timing_frames
 from labcl_ros.tracking.image_motion import (
     METHODS,
     ImageMotion,
@@ -59,11 +60,6 @@ EDGE_MARGIN_PX = 10.0
 ERROR_BOUNDS_PX = (3.0, 5.0)
 OTHER_DRIVE = "other drive"  # PairResult.kind of a constructed jump to another drive
 JUMP_STRIDE = 10
-# The 600 x 600 timing frames: the scene moves this much a frame (pixels, pixels, rad), starting
-# over every 10 frames (a jump, as PSDet's cuts).
-TIMING_STEP = (3.0, 12.0, 0.01)
-TIMING_RESTART = 10
-TIMING_FRAMES = 60
 
 
 class ImageMotionBenchError(RuntimeError):
@@ -212,15 +208,15 @@ def load_drives(root: Path, drives: Sequence[str] | None, max_pairs: int | None)
     return loaded, skipped
 
 
-def run_estimator(drive: Drive, config: ImageMotionConfig) -> list[tuple[ImageMotion, float]]:
-    """(motion, seconds of `update`) of every consecutive pair of one drive, through one
+def run_estimator(frames: Sequence[np.ndarray], config: ImageMotionConfig) -> list[tuple[ImageMotion, float]]:
+    """(motion, seconds of `update`) of every consecutive pair of `frames`, through one
     estimator as the tracker would run it."""
     estimator = ImageMotionEstimator(config)
-    estimator.update(drive.strips[0])
+    estimator.update(frames[0])
     answers = []
-    for strip in drive.strips[1:]:
+    for frame in frames[1:]:
         start = time.perf_counter()
-        motion = estimator.update(strip)
+        motion = estimator.update(frame)
         answers.append((motion, time.perf_counter() - start))
     return answers
 
@@ -228,7 +224,7 @@ def run_estimator(drive: Drive, config: ImageMotionConfig) -> list[tuple[ImageMo
 def measure_drive(drive: Drive, configs: dict[str, ImageMotionConfig]) -> tuple[dict[str, list[PairResult]],
                                                                                  list[LabelMotion]]:
     """Every method's results on one drive, scored against the labels' motion, and that motion."""
-    answers = {name: run_estimator(drive, config) for name, config in configs.items()}
+    answers = {name: run_estimator(drive.strips, config) for name, config in configs.items()}
     references = []
     for k in range(1, len(drive.strips)):
         said = consensus([answers[name][k - 1][0] for name in configs], drive.points[k])
@@ -302,30 +298,10 @@ def reference_figures(references: Sequence[LabelMotion]) -> dict[str, Any]:
             "median_residual_px": float(np.median(residuals)) if residuals else None}
 
 
-def timing_frames(image: np.ndarray, count: int = TIMING_FRAMES) -> list[np.ndarray]:
-    """`image` moved a little further each frame (rotation about its centre and a shift), the
-    way a 600 x 600 around-view moves while the car drives; uncovered corners stay black."""
-    height, width = image.shape[:2]
-    dx, dy, angle = TIMING_STEP
-    frames = []
-    for k in range(count):
-        step = k % TIMING_RESTART
-        matrix = cv2.getRotationMatrix2D(((width - 1) / 2, (height - 1) / 2), np.degrees(angle * step), 1.0)
-        matrix[:, 2] += (dx * step, dy * step)
-        frames.append(cv2.warpAffine(image, matrix, (width, height)))
-    return frames
-
-
 def time_full_frames(config: ImageMotionConfig, frames: Sequence[np.ndarray]) -> dict[str, float]:
     """`update` over consecutive timing frames: median and fastest ms (on a shared machine the
     fastest is the closest to what a quiet core gives)."""
-    estimator = ImageMotionEstimator(config)
-    estimator.update(frames[0])
-    seconds = []
-    for frame in frames[1:]:
-        start = time.perf_counter()
-        estimator.update(frame)
-        seconds.append(time.perf_counter() - start)
+    seconds = [seconds for _, seconds in run_estimator(frames, config)]
     return {"median_ms": float(np.median(seconds) * 1e3), "min_ms": float(np.min(seconds) * 1e3)}
 
 

@@ -33,7 +33,7 @@ from labcl_ros.harness.stages import (
     detector_stages,
     message_building,
 )
-from labcl_ros.harness.tracking import MAX_NODE_FRAMES, drive_frames, node_tracking_stages
+from labcl_ros.harness.tracking import MAX_NODE_FRAMES, drive_frames, node_tracking_stages, timing_frames
 from labcl_ros.model.checkpoint import load_checkpoint
 from labcl_ros.model.network import InferenceNet, ModelConfig
 from labcl_ros.ros.fastdds import large_shm_profile
@@ -149,8 +149,6 @@ def run_inference_bench(options: InferenceBenchOptions) -> dict[str, Any]:
         rules = compare_rules(RULE_JUNCTION_COUNTS, config.grid_size, options.runs, options.warmup)
         slot_rules = compare_slot_rules(SLOT_RULE_COUNTS, options.runs, options.warmup)
         ablation_rows = ablation(detector, network, image, options.runs, options.warmup) if options.ablation else None
-        from labcl_ros.harness.image_motion import timing_frames  # it imports bench_image from here
-
         # A drive (or the given image moved along), for the tracker to see the car move.
         count = min(MAX_NODE_FRAMES, max(2, options.warmup + options.runs))
         frames = (drive_frames(count, options.node_rate) if options.image is None

@@ -208,7 +208,6 @@ def node_latency(checkpoint: Path, frames: Sequence[np.ndarray], encoding: str, 
     }
 
 
-
 def _in_node(values: dict[str, str] | None) -> dict[str, float] | str:
     """The node's medians from its /diagnostics: receipt of a frame to its last output published,
     and Detector.detect alone."""

@@ -43,6 +43,11 @@ TARGET_TRACKS = 30
 DRIVE_SEED = 3  # a drive whose stream holds 18 to 35 live tracks (27 at the median)
 # The node benchmark's frames: a drive this long at most, sent over and over.
 MAX_NODE_FRAMES = 60
+# A given image as timing frames: it moves this much a frame (pixels, pixels, rad), starting
+# over every 10 frames (a jump, as PSDet's cuts).
+TIMING_STEP = (3.0, 12.0, 0.01)
+TIMING_RESTART = 10
+TIMING_FRAMES = 60
 
 
 class TrackingBenchError(RuntimeError):
@@ -228,6 +233,20 @@ def rendered_images(drive: Drive, count: int) -> list[np.ndarray]:
 def drive_frames(count: int, rate_hz: float, seed: int = DRIVE_SEED) -> list[np.ndarray]:
     """`count` consecutive 600 x 600 views of a synthetic drive at `rate_hz`."""
     return rendered_images(make_drive(DriveConfig(frames=count, seed=seed, rate_hz=rate_hz)), count)
+
+
+def timing_frames(image: np.ndarray, count: int = TIMING_FRAMES) -> list[np.ndarray]:
+    """`image` moved a little further each frame (rotation about its centre and a shift), the
+    way a 600 x 600 around-view moves while the car drives; uncovered corners stay black."""
+    height, width = image.shape[:2]
+    dx, dy, angle = TIMING_STEP
+    frames = []
+    for k in range(count):
+        step = k % TIMING_RESTART
+        matrix = cv2.getRotationMatrix2D(((width - 1) / 2, (height - 1) / 2), np.degrees(angle * step), 1.0)
+        matrix[:, 2] += (dx * step, dy * step)
+        frames.append(cv2.warpAffine(image, matrix, (width, height)))
+    return frames
 
 
 def node_tracking_stages(detector: Detector, frames: Sequence[np.ndarray], rate_hz: float, runs: int,

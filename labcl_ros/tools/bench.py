@@ -368,19 +368,22 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.image_motion:
             report = run_image_motion_bench(args.psdet, args.drives, args.max_pairs, image=args.image)
+            formatter = format_image_motion
         elif args.train:
             report = run_training_bench(Path(args.train_config), args.train_steps, min(args.warmup, 3), args.threads)
+            formatter = format_train
         elif args.tracking:
             report = run_tracking_bench(tracking_options(args))
+            formatter = format_tracking
         else:
             report = run_inference_bench(inference_options(args))
+            formatter = format_report
     except (BenchError, NodeLatencyError, ImageMotionBenchError, TrackingBenchError, ConfigError, CheckpointError,
             DeviceError, BackendUnavailableError, ValueError, FileNotFoundError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     report["command"] = " ".join([PROG, *(sys.argv[1:] if argv is None else argv)])
-    print(format_image_motion(report) if args.image_motion else format_train(report) if args.train
-          else format_tracking(report) if args.tracking else format_report(report))
+    print(formatter(report))
     if args.json:
         try:
             Path(args.json).write_text(json.dumps(report, indent=2, default=_json_default) + "\n")

@@ -186,17 +186,16 @@ class ImageMotionEstimator:
             return _refused("no estimate")
         warp = _rigid(warp)
         confidence = _alignment_score(prev, curr, warp)
-        matrix = self._full_size(warp, box)
+        motion = ImageMotion(self._full_size(warp, box), confidence)
         height, width = current.shape[:2]
         centre = np.array([(width - 1) / 2.0, (height - 1) / 2.0, 1.0])
-        shift = float(np.hypot(*(matrix @ centre - centre[:2])))
-        angle = abs(math.atan2(matrix[1, 0], matrix[0, 0]))
-        if shift > self.config.max_translation * max(height, width) or angle > self.config.max_rotation:
+        shift = float(np.hypot(*(motion.matrix @ centre - centre[:2])))
+        if shift > self.config.max_translation * max(height, width) or abs(motion.rotation) > self.config.max_rotation:
             return _refused("jump", confidence)
         if confidence < self.config.min_confidence:
-            return ImageMotion(_identity(), confidence, "low confidence")
+            return _refused("low confidence", confidence)
         self._last_motion = _crop_to_frame(warp, box)
-        return ImageMotion(matrix, confidence)
+        return motion
 
     def _guess(self, box: tuple[int, int, int, int]) -> np.ndarray | None:
         """The last good pair's motion in this crop's coordinates: the car moves smoothly."""
