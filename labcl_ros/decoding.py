@@ -9,6 +9,13 @@ from labcl_ros.model.network import PRED_COS, PRED_SCORE, PRED_SHAPE, PRED_SIN, 
 from labcl_ros.structures import SHAPE_L, SHAPE_T, Junctions
 
 
+def inside_boundary(x: np.ndarray, y: np.ndarray, boundary: float) -> np.ndarray:
+    """Which normalised points lie where the decoder reports junctions: `boundary` or more from
+    every edge (inclusive)."""
+    lo, hi = boundary, 1.0 - boundary
+    return (x >= lo) & (x <= hi) & (y >= lo) & (y <= hi)
+
+
 def decode_junctions(prediction: np.ndarray, config: DecodeConfig) -> Junctions:
     """`prediction` is one (6, G, G) map from `LaBCLNet.predict`."""
     grid_h, grid_w = prediction.shape[1:]
@@ -16,8 +23,7 @@ def decode_junctions(prediction: np.ndarray, config: DecodeConfig) -> Junctions:
     cells = prediction[:, rows, cols]
     x = (cols + cells[PRED_X]) / grid_w
     y = (rows + cells[PRED_Y]) / grid_h
-    lo, hi = config.boundary, 1.0 - config.boundary
-    inside = (x >= lo) & (x <= hi) & (y >= lo) & (y <= hi)
+    inside = inside_boundary(x, y, config.boundary)
     junctions = Junctions(
         x=x[inside],
         y=y[inside],

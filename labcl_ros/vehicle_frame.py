@@ -12,14 +12,7 @@ import numpy as np
 
 from labcl_ros.config import DetectorConfig
 from labcl_ros.detector import Detection
-from labcl_ros.geometry import (
-    SlotGeometry,
-    direction_to_pixels,
-    pixel_yaw_to_vehicle,
-    pixels_to_vehicle,
-    slot_geometry,
-    to_pixels,
-)
+from labcl_ros.geometry import SlotGeometry, pixel_yaw_to_vehicle, pixels_to_vehicle, slot_geometry
 from labcl_ros.slots import slot_depths
 from labcl_ros.tracking.se2 import wrap
 
@@ -44,9 +37,9 @@ class VehicleFrame:
 
     @classmethod
     def from_detection(cls, detection: Detection, config: DetectorConfig) -> VehicleFrame:
-        u, v = to_pixels(detection.junctions.x, detection.junctions.y, detection.image_size)
+        u, v, angle = detection.junction_pixels()
         x, y = pixels_to_vehicle(u, v, config.geometry, detection.image_size)
-        yaw = pixel_yaw_to_vehicle(direction_to_pixels(detection.junctions.direction, detection.image_size))
+        yaw = pixel_yaw_to_vehicle(angle)
         pixels = detection.slot_polygons_pixels()
         cx, cy = pixels_to_vehicle(pixels[..., 0], pixels[..., 1], config.geometry, detection.image_size)
         corners = np.stack([cx, cy], axis=-1).reshape(-1, 4, 2)

@@ -8,8 +8,10 @@ and counted; what they hold is checked by the tracker's odometry buffer, as live
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rosbags.highlevel import AnyReader
@@ -33,6 +35,32 @@ class OdometryTrack:
 
     def __len__(self) -> int:
         return len(self.stamp_ns)
+
+
+def odometry_sample(message: Any) -> tuple[int, float, float, float]:
+    """(stamp ns, x, y, yaw) of a nav_msgs/Odometry message, an rclpy one or a rosbags one alike."""
+    pose, stamp = message.pose.pose, message.header.stamp
+    q = pose.orientation
+    return (int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec), float(pose.position.x), float(pose.position.y),
+            quaternion_yaw(q.x, q.y, q.z, q.w))
+
+
+class OdometryFeed:
+    """A bag's odometry handed to `add(stamp_ns, x, y, yaw)` in the order the bag recorded it,
+    up to each frame's log time: what a live node would have received before that frame."""
+
+    def __init__(self, track: OdometryTrack | None, add: Callable[[int, float, float, float], str]) -> None:
+        self.track = track
+        self._add = add
+        self._next = 0
+
+    def until(self, log_time: int) -> None:
+        if self.track is None:
+            return
+        end = int(np.searchsorted(self.track.log_time, log_time, side="right"))
+        for k in range(self._next, end):
+            self._add(int(self.track.stamp_ns[k]), *self.track.pose[k])
+        self._next = max(self._next, end)
 
 
 def odometry_topic(topics: dict, wanted: str | None, path: Path) -> str | None:
@@ -72,11 +100,10 @@ def read_odometry(path: str | Path, topic: str | None = None) -> OdometryTrack |
                 skipped += 1
                 LOG.warning("%s: skipping an odometry message that does not deserialise (%s)", path, exc)
                 continue
-            pose = message.pose.pose
-            q = pose.orientation
+            stamp_ns, *pose = odometry_sample(message)
             log_times.append(log_time)
-            stamps.append(int(message.header.stamp.sec) * 1_000_000_000 + int(message.header.stamp.nanosec))
-            poses.append((pose.position.x, pose.position.y, quaternion_yaw(q.x, q.y, q.z, q.w)))
+            stamps.append(stamp_ns)
+            poses.append(pose)
             frame_id = frame_id or message.header.frame_id
         return OdometryTrack(name, frame_id, np.array(log_times, dtype=np.int64), np.array(stamps, dtype=np.int64),
                              np.array(poses, dtype=np.float64).reshape(-1, 3), skipped)

@@ -30,7 +30,7 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import Header
 from tqdm import tqdm
 
-from labcl_ros.bag.odometry import OdometryTrack, read_odometry
+from labcl_ros.bag.odometry import OdometryFeed, OdometryTrack, read_odometry
 from labcl_ros.bag.reader import BagError, BagTruncatedError, Frame, ImageBag, SkippedFrame, frame_name
 from labcl_ros.bag.writer import BagWriter
 from labcl_ros.config import DetectorConfig
@@ -214,17 +214,12 @@ class _Stream:
     def __init__(self, pipeline: TrackingPipeline, odometry: OdometryTrack | None) -> None:
         self.pipeline = pipeline
         self.odometry = odometry
-        self._next_odometry = 0
+        self._feed = OdometryFeed(odometry, pipeline.add_odometry)
         self.track_ids: set[int] = set()
         self.unpublished = 0
 
     def step(self, frame: Frame, candidates: Detection) -> FrameResult:
-        odometry = self.odometry
-        if odometry is not None:
-            end = int(np.searchsorted(odometry.log_time, frame.log_time, side="right"))
-            for k in range(self._next_odometry, end):
-                self.pipeline.add_odometry(int(odometry.stamp_ns[k]), *odometry.pose[k])
-            self._next_odometry = max(end, self._next_odometry)
+        self._feed.until(frame.log_time)
         result = self.pipeline.step(candidates, frame.image, frame.stamp_ns)
         if result.tracks is not None:
             self.track_ids.update(result.tracks.junctions.track_id.tolist())

@@ -113,7 +113,7 @@ class StripRun:
     position_config: PositionConfig
 
 
-def _chunks(items: Sequence[T], size: int) -> Iterator[Sequence[T]]:
+def chunks(items: Sequence[T], size: int) -> Iterator[Sequence[T]]:
     for start in range(0, len(items), size):
         yield items[start:start + size]
 
@@ -181,7 +181,7 @@ def detect_and_score(index: SampleIndex, options: DetectorOptions, detector_conf
     skipped = list(index.skipped)
     results: list[ImageResult] = []
     with tqdm(total=len(index.samples), desc="detect", unit="img", disable=None, file=sys.stderr) as progress:
-        for batch in _chunks(index.samples, options.batch_size):
+        for batch in chunks(index.samples, options.batch_size):
             loaded, bad = load_samples(list(batch))
             skipped.extend(bad)
             detections = detector.detect_batch([image for _, image, _ in loaded])
@@ -228,7 +228,7 @@ def detect_and_score_strips(selection: StripSelection, options: DetectorOptions,
     results: list[PositionResult] = []
     directions: dict[str | None, DirectionLabelScore] = {}
     with tqdm(total=len(selection.samples), desc="detect", unit="strip", disable=None, file=sys.stderr) as progress:
-        for batch in _chunks(selection.samples, options.batch_size):
+        for batch in chunks(selection.samples, options.batch_size):
             loaded, bad = load_strips(list(batch))
             skipped.extend(bad)
             placed = [to_canvas(image, points, sample.side)[0] for sample, image, points in loaded]

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import sys
 from collections import Counter
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,7 +26,7 @@ from labcl_ros.data.psdet import StripSample, from_canvas, load_strips, to_canva
 from labcl_ros.evaluation.matching import EvalConfig, slot_ends
 from labcl_ros.evaluation.metrics import ImageResult, evaluate_image
 from labcl_ros.evaluation.positions import PositionConfig, PositionResult, match_positions
-from labcl_ros.evaluation.runs import DetectorOptions, EvalError, ModelUsed, StripSelection, make_detector
+from labcl_ros.evaluation.runs import DetectorOptions, EvalError, ModelUsed, StripSelection, chunks, make_detector
 from labcl_ros.tracking.config import TrackingConfig
 from labcl_ros.tracking.pipeline import TrackingPipeline
 from labcl_ros.tracking.tracker import TracksInImage
@@ -66,11 +66,6 @@ def consecutive_per_drive(samples: Sequence[StripSample], per_drive: int | None)
     return ordered
 
 
-def _chunks(items: Sequence, size: int) -> Iterator[Sequence]:
-    for start in range(0, len(items), size):
-        yield items[start:start + size]
-
-
 def _summarise_pipeline(run: TrackedRun, pipeline: TrackingPipeline) -> None:
     run.motion_sources.update(pipeline.ego_motion.sources)
     run.resets += pipeline.tracker.resets
@@ -90,7 +85,7 @@ def track_strips(selection: StripSelection, options: DetectorOptions, detector_c
         for drive in drives:
             pipeline = TrackingPipeline(detector_config, tracking)
             frames = [s for s in samples if s.drive == drive]
-            for number, batch in enumerate(_chunks(frames, options.batch_size)):
+            for number, batch in enumerate(chunks(frames, options.batch_size)):
                 loaded, bad = load_strips(list(batch))
                 run.skipped.extend(bad)
                 placed = [to_canvas(image, points, sample.side)[0] for sample, image, points in loaded]
@@ -150,7 +145,7 @@ def track_bag(bag_path: Path, options: DetectorOptions, detector_config: Detecto
     """A bag's frames in order through the tracker, its odometry fed in recorded order (as
     labcl_replay does); each labelled frame scored raw and tracked by the PS2.0 protocol, and,
     where its labels carry world IDs (`mark_ids`, `slot_ids`), the tracks by py-motmetrics."""
-    from labcl_ros.bag.odometry import read_odometry
+    from labcl_ros.bag.odometry import OdometryFeed, read_odometry
     from labcl_ros.bag.reader import BagError, ImageBag
 
     detector, _, model = make_detector(options, detector_config, config.sweep_floor)
@@ -162,16 +157,12 @@ def track_bag(bag_path: Path, options: DetectorOptions, detector_config: Detecto
     run = TrackedRun([], [], [], model)
     mot = _MotAccumulators()
     with_ids = True
-    next_odometry = 0
+    feed = OdometryFeed(odometry, pipeline.add_odometry)
     try:
         with ImageBag(bag_path) as bag:
             for frame in tqdm(bag.frames(), total=bag.frame_count, desc="track", unit="frame", disable=None,
                               file=sys.stderr):
-                if odometry is not None:
-                    end = int(np.searchsorted(odometry.log_time, frame.log_time, side="right"))
-                    for k in range(next_odometry, end):
-                        pipeline.add_odometry(int(odometry.stamp_ns[k]), *odometry.pose[k])
-                    next_odometry = max(next_odometry, end)
+                feed.until(frame.log_time)
                 candidates = detector.detect(frame.image, pipeline.candidate_config)
                 result = pipeline.step(candidates, frame.image, frame.stamp_ns)
                 if frame.label is None:

@@ -33,9 +33,9 @@ from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
+from labcl_ros.bag.odometry import odometry_sample
 from labcl_ros.config import ConfigError
 from labcl_ros.detector import Detector
-from labcl_ros.geometry import quaternion_yaw
 from labcl_ros.imaging import ImageDecodeError, decode_compressed, decode_raw
 from labcl_ros.ros.diagnostics import FrameStatistics, diagnostic_array
 from labcl_ros.ros.messages import (
@@ -343,12 +343,8 @@ class SlotDetectionMixin:
         pipeline = self.pipeline
         if pipeline is None or not self._settings.tracking.enabled:
             return
-        pose = message.pose.pose
-        q = pose.orientation
-        stamp = message.header.stamp
         self._odometry_frame = message.header.frame_id
-        pipeline.add_odometry(stamp.sec * 1_000_000_000 + stamp.nanosec, pose.position.x, pose.position.y,
-                              quaternion_yaw(q.x, q.y, q.z, q.w))
+        pipeline.add_odometry(*odometry_sample(message))
 
     def _work(self, frames: LatestFrame) -> None:
         while (frame := frames.take()) is not None:

@@ -56,6 +56,7 @@ import dataclasses
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from labcl_ros.config import BACKENDS, ConfigError, DetectorConfig, from_dict, load_yaml
 from labcl_ros.data.dataset import summarise_skipped
@@ -105,21 +106,28 @@ from labcl_ros.evaluation.runs import (
 from labcl_ros.evaluation.tracking import MOT_METRICS, track_bag, track_strips
 from labcl_ros.tracking.config import TrackingConfig
 
+if TYPE_CHECKING:  # the ROS parameter table is imported only where a ROS params file is read
+    from labcl_ros.ros.parameters import NodeSettings
+
 PROG = "labcl_eval"
 PSDET_BLOCK = 10  # consecutive frames: one bootstrap unit (for --psdet and --bag)
+
+
+def _node_settings(path: str | Path, data: dict) -> NodeSettings | None:
+    """The node's settings when `data` (read from `path`) is a ROS params file, else None."""
+    if not any(isinstance(value, dict) and "ros__parameters" in value for value in data.values()):
+        return None
+    # Imported here so that a plain mapping needs no ROS message packages.
+    from labcl_ros.ros.parameters import load_params_file
+
+    return load_params_file(path)
 
 
 def load_tracking_params(path: str | Path | None) -> TrackingConfig:
     """The tracking.* settings of the node's ROS params file; the defaults for none or a plain
     DetectorConfig mapping."""
-    if path is None:
-        return TrackingConfig()
-    data = load_yaml(path)
-    if any(isinstance(value, dict) and "ros__parameters" in value for value in data.values()):
-        from labcl_ros.ros.parameters import load_params_file
-
-        return load_params_file(path).tracking
-    return TrackingConfig()
+    settings = _node_settings(path, load_yaml(path)) if path is not None else None
+    return settings.tracking if settings is not None else TrackingConfig()
 
 
 def load_detector_params(path: str | Path) -> DetectorConfig:
@@ -127,11 +135,9 @@ def load_detector_params(path: str | Path) -> DetectorConfig:
     with `ros__parameters`, read exactly as the node and bag replay read it) or from a plain YAML
     mapping of DetectorConfig (`decode:`, `slots:`, `geometry:`)."""
     data = load_yaml(path)
-    if any(isinstance(value, dict) and "ros__parameters" in value for value in data.values()):
-        # Imported here so that a plain mapping needs no ROS message packages.
-        from labcl_ros.ros.parameters import load_params_file
-
-        return load_params_file(path).detector
+    settings = _node_settings(path, data)
+    if settings is not None:
+        return settings.detector
     config = from_dict(DetectorConfig, data, str(path))
     try:
         config.validate()

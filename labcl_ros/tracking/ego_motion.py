@@ -14,11 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from labcl_ros.config import GeometryConfig
-from labcl_ros.geometry import origin_pixel
+from labcl_ros.geometry import pixels_to_vehicle, vehicle_to_pixels
 from labcl_ros.tracking.config import TrackingConfig
 from labcl_ros.tracking.image_motion import ImageMotion, ImageMotionConfig, ImageMotionEstimator
 from labcl_ros.tracking.odometry import OdometryBuffer, OdometryPose
-from labcl_ros.tracking.se2 import IDENTITY, between, from_affine
+from labcl_ros.tracking.se2 import IDENTITY, between
 
 # Image-motion refusals that blame one frame (black, uniform, too small): the motion is unknown
 # for a moment. Every other refusal (no estimate, a jump, low confidence, a new image size) means
@@ -39,13 +39,14 @@ class Motion:
 
 def image_to_vehicle_motion(matrix: np.ndarray, geometry: GeometryConfig, image_size: tuple[int, int]) -> np.ndarray:
     """An image motion ([u, v]_prev = matrix [u, v, 1]_curr, pixels) as the pose of the current
-    vehicle frame in the previous one. Pixels map to metres by q = M p + c (REP 103: x = (v0 - v) s,
-    y = (u0 - u) s), so the same ground motion in metres is M A M^-1 with the offsets carried."""
-    scale = geometry.metres_per_pixel
-    u0, v0 = origin_pixel(geometry, image_size)
-    to_vehicle = np.array([[0.0, -scale, v0 * scale], [-scale, 0.0, u0 * scale], [0.0, 0.0, 1.0]])
-    in_pixels = np.vstack([np.asarray(matrix, dtype=np.float64).reshape(2, 3), [0.0, 0.0, 1.0]])
-    return from_affine((to_vehicle @ in_pixels @ np.linalg.inv(to_vehicle))[:2])
+    vehicle frame in the previous one: where the current frame's origin and x axis lie in the
+    previous frame, through the node's own pixel conversions."""
+    axes = np.array([[0.0, 0.0], [1.0, 0.0]])  # the current origin, and 1 m along its x
+    u, v = vehicle_to_pixels(axes[:, 0], axes[:, 1], geometry, image_size)
+    matrix = np.asarray(matrix, dtype=np.float64).reshape(2, 3)
+    previous = np.stack([u, v], axis=1) @ matrix[:, :2].T + matrix[:, 2]
+    x, y = pixels_to_vehicle(previous[:, 0], previous[:, 1], geometry, image_size)
+    return np.array([x[0], y[0], float(np.arctan2(y[1] - y[0], x[1] - x[0]))])
 
 
 class EgoMotion:
@@ -101,9 +102,7 @@ class EgoMotion:
             self._images.reset()
             self._images.update(previous)
         self._images_hold_previous = True
-        estimate: ImageMotion | None = self._images.update(image)
-        if estimate is None:
-            return Motion(None, "", reason="first_frame", odometry_pose=odometry_pose)
+        estimate: ImageMotion = self._images.update(image)  # it holds the previous frame: never None
         if not estimate.ok or estimate.confidence < self.config.image_min_confidence:
             reason = estimate.reason or "low confidence"
             bad_frame = reason.removeprefix("previous frame: ") in BAD_FRAME_REASONS

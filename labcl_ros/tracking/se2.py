@@ -50,7 +50,3 @@ def interpolate(a: np.ndarray, b: np.ndarray, weight: float) -> np.ndarray:
 def distance(pose: np.ndarray) -> float:
     return float(np.hypot(pose[0], pose[1]))
 
-
-def from_affine(matrix: np.ndarray) -> np.ndarray:
-    """The pose of a 2 x 3 rigid matrix [R | t] (a scale in it is divided out)."""
-    return np.array([matrix[0, 2], matrix[1, 2], float(np.arctan2(matrix[1, 0], matrix[0, 0]))])

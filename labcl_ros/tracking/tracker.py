@@ -22,6 +22,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from labcl_ros.config import DetectorConfig
+from labcl_ros.decoding import inside_boundary
 from labcl_ros.detector import Detection, image_slots
 from labcl_ros.geometry import direction_from_pixels, pixel_yaw_to_vehicle, slot_geometry, vehicle_to_pixels
 from labcl_ros.slots import slot_depths
@@ -32,7 +33,6 @@ from labcl_ros.tracking.se2 import IDENTITY, apply, between, compose, distance, 
 from labcl_ros.vehicle_frame import VehicleFrame
 
 TENTATIVE, CONFIRMED, COASTING = 0, 1, 2
-STATE_NAMES = ("tentative", "confirmed", "coasting")
 NS = 1_000_000_000
 _NO_MATCH = 1e9
 MIN_ANCHORS = 2  # raw junctions that must agree on a motion correction
@@ -46,10 +46,6 @@ class TrackFields:
     hits: np.ndarray  # uint32: detections so far
     age_s: np.ndarray  # float32: seconds since the last detection
     state: np.ndarray  # uint8: TENTATIVE, CONFIRMED or COASTING
-
-    @classmethod
-    def empty(cls) -> TrackFields:
-        return cls(np.zeros(0, np.uint32), np.zeros(0, np.uint32), np.zeros(0, np.float32), np.zeros(0, np.uint8))
 
 
 @dataclass(frozen=True)
@@ -68,12 +64,11 @@ class TrackedFrame:
         `decode.boundary`), in normalised coordinates of the image, as a detection holds them: what
         a scorer reads from a prediction file. Slots need both junctions inside. The tracks must be
         in the vehicle frame."""
-        frame, boundary = self.frame, config.decode.boundary
+        frame = self.frame
         width, height = frame.image_size
-        x, y = frame.uv[:, 0] / width, frame.uv[:, 1] / height
-        keep = np.nonzero((x >= boundary) & (x <= 1 - boundary) & (y >= boundary) & (y <= 1 - boundary))[0]
-        direction = direction_from_pixels(pixel_yaw_to_vehicle(frame.yaw[keep]), frame.image_size)
-        junctions = Junctions(x[keep], y[keep], direction, frame.shape[keep], frame.score[keep])
+        junctions = image_junctions(frame.uv, frame.yaw, frame.shape, frame.score, frame.image_size)
+        keep = np.nonzero(inside_boundary(junctions.x, junctions.y, config.decode.boundary))[0]
+        junctions = junctions.select(keep)
         new_index = np.full(len(frame), -1, dtype=np.int64)
         new_index[keep] = np.arange(len(keep))
         a, b = new_index[frame.slot_a], new_index[frame.slot_b]
@@ -284,9 +279,7 @@ class Tracker:
         border left out): where a track can be seen, and where it is published for scoring."""
         width, height = image_size
         u, v = vehicle_to_pixels(vehicle_xy[:, 0], vehicle_xy[:, 1], self.detector.geometry, image_size)
-        margin = self.detector.decode.boundary
-        x, y = u / width, v / height
-        return (x >= margin) & (x <= 1 - margin) & (y >= margin) & (y <= 1 - margin)
+        return inside_boundary(u / width, v / height, self.detector.decode.boundary)
 
     def _associate(self, world_xy: np.ndarray, world_yaw: np.ndarray) -> np.ndarray:
         """The track index of each detection, -1 for none: Hungarian assignment on distance, gated
@@ -460,12 +453,11 @@ class Tracker:
         rows = np.nonzero(tracks.in_view & (tracks.state != TENTATIVE))[0]
         if len(rows) < 2:
             return []
-        width, height = image_size
         xy = apply(inverse(self._pose), tracks.xy[rows])
         u, v = vehicle_to_pixels(xy[:, 0], xy[:, 1], self.detector.geometry, image_size)
         yaw = wrap(np.arctan2(tracks.direction[rows, 1], tracks.direction[rows, 0]) - self._pose[2])
-        junctions = Junctions(u / width, v / height, direction_from_pixels(pixel_yaw_to_vehicle(yaw), image_size),
-                              tracks.shape_votes[rows].argmax(axis=1), tracks.score[rows])
+        junctions = image_junctions(np.stack([u, v], axis=1), yaw, tracks.shape_votes[rows].argmax(axis=1),
+                                    tracks.score[rows], image_size)
         slots = image_slots(junctions, image_size, self.detector)
         if len(slots) == 0:
             return []
@@ -521,6 +513,15 @@ class Tracker:
             np.array([slot.hits for slot in slots], dtype=np.uint32),
             np.array([(stamp_ns - slot.last_seen_ns) / NS for slot in slots], dtype=np.float32), slot_state)
         return TrackedFrame(frame, junction_fields, slot_fields, reset)
+
+
+def image_junctions(uv: np.ndarray, yaw: np.ndarray, shape: np.ndarray, score: np.ndarray,
+                    image_size: tuple[int, int]) -> Junctions:
+    """Junctions at pixels `uv` with vehicle-frame directions `yaw`, in the normalised image
+    coordinates a detection holds them in (what the slot rules and the scorers read)."""
+    width, height = image_size
+    direction = direction_from_pixels(pixel_yaw_to_vehicle(yaw), image_size)
+    return Junctions(uv[:, 0] / width, uv[:, 1] / height, direction, shape, score)
 
 
 def _normalised(vectors: np.ndarray) -> np.ndarray:

@@ -29,8 +29,3 @@ def test_interpolate_takes_the_short_way_round():
     assert np.allclose(half[:2], [1.0, 2.0])
     assert abs(abs(half[2]) - np.pi) < 0.15  # through pi, not through 0
 
-
-def test_from_affine_reads_rotation_and_translation():
-    angle = 0.3
-    matrix = np.array([[np.cos(angle), -np.sin(angle), 4.0], [np.sin(angle), np.cos(angle), -2.0]])
-    assert np.allclose(se2.from_affine(matrix), [4.0, -2.0, angle])
