@@ -100,9 +100,7 @@ def detector_agreement(device: torch.device, images: int) -> dict[str, Any]:
     for seed in range(images):
         image = render_scene(np.random.default_rng(seed)).image
         a, b = cpu.detect(image), other.detect(image)
-        size = np.array(a.image_size, dtype=np.float64)
-        pa = np.stack([a.junctions.x, a.junctions.y], axis=1) * size
-        pb = np.stack([b.junctions.x, b.junctions.y], axis=1) * size
+        pa, pb = (np.stack(d.junction_pixels()[:2], axis=1) for d in (a, b))
         row = {"scene": seed, "cpu_junctions": len(pa), "other_junctions": len(pb),
                "forward_max_abs_diff": float(np.abs(cpu.forward(cpu.preprocess([image]))
                                                      - other.forward(other.preprocess([image]))).max())}
@@ -224,6 +222,9 @@ def run(options: GpuRunOptions) -> int:
         f"{options.minutes:g} min in all")
     failed = []
 
+    def write_report() -> None:  # after every step, so a run cut short still leaves its results
+        (options.out / "smoke.json").write_text(json.dumps(report, indent=1) + "\n")
+
     def step(name: str, call: Any) -> None:
         began = time.perf_counter()
         try:
@@ -233,7 +234,7 @@ def run(options: GpuRunOptions) -> int:
             failed.append(name)
         report[name]["seconds"] = round(time.perf_counter() - began, 2)
         say(f"{name}: {json.dumps(report[name])}")
-        (options.out / "smoke.json").write_text(json.dumps(report, indent=1) + "\n")
+        write_report()
 
     step("synthetic_scenes", lambda: render_scenes(options))
     with tempfile.TemporaryDirectory(prefix="gpu_run_") as folder:
@@ -245,14 +246,14 @@ def run(options: GpuRunOptions) -> int:
     if not report["training_step"].get("checkpoint_equal", False) or not report["training_step"].get("loss_finite"):
         failed.append("training_step")
     report["failed"] = sorted(set(failed))
-    (options.out / "smoke.json").write_text(json.dumps(report, indent=1) + "\n")
+    write_report()
     if not options.smoke_only:
         shutil.rmtree(options.work / "train", ignore_errors=True)
         code = train(options, device, deadline, say)
         report["training"] = {"returncode": code, "files": copy_back(options.work / "train", options.out)}
         if code != 0:
             report["failed"].append("training")
-        (options.out / "smoke.json").write_text(json.dumps(report, indent=1) + "\n")
+        write_report()
     say(f"gpu_run: {time.monotonic() - started:.0f} s; failed: {', '.join(report['failed']) or 'nothing'}; "
         f"files in {options.out}: {', '.join(sorted(p.name for p in options.out.iterdir()))}, gpu_run.log")
     (options.out / "gpu_run.log").write_text("\n".join(say.lines) + "\n")

@@ -147,11 +147,8 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()  # a time budget counts from here: loading the data is part of the run
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.budget_min is not None:
-        if not args.budget_min >= 0:
-            parser.error("--budget-min must be >= 0")
-        if args.ablation or args.plot_embeddings or args.ship or args.make_pack:
-            parser.error("--budget-min is for one training run (a new one, --init or --resume)")
+    if args.budget_min is not None and (args.ablation or args.plot_embeddings or args.ship or args.make_pack):
+        parser.error("--budget-min is for one training run (a new one, --init or --resume)")
     if args.threads is not None:
         if args.threads < 1:
             parser.error("--threads must be >= 1")

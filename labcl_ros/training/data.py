@@ -86,8 +86,8 @@ class DataSplits:
     val_source: str  # where the validation images come from
     source_sizes: list[int] = field(default_factory=list)  # training images per source, in order
     val_strips: list[LoadedSample] = field(default_factory=list)  # PSDet validation canvases (positions)
-    sources: list[DataSource] = field(default_factory=list)  # the sources that loaded, in order
-    source_paths: list[str] = field(default_factory=list)  # the folder each of them was read from
+    # The sources that loaded, in order, each with the folder it was read from as its path.
+    sources: list[DataSource] = field(default_factory=list)
     left_out: list[str] = field(default_factory=list)  # one line per optional source not found
 
 
@@ -202,7 +202,7 @@ def load_sources(sources: list[DataSource], config: TrainConfig, with_validation
     val: list[LoadedSample] = []
     val_strips: list[LoadedSample] = []
     skipped: list[str] = []
-    sizes, described, used, paths, left_out = [], [], [], [], []
+    sizes, described, used, left_out = [], [], [], []
     for source in sources:
         path = source.existing_path()
         tried = ", ".join((source.path, *source.fallback_paths))
@@ -226,10 +226,9 @@ def load_sources(sources: list[DataSource], config: TrainConfig, with_validation
         train += part
         sizes.append(len(part))
         used.append(source)
-        paths.append(path)
     if not used:
         raise FileNotFoundError(f"data: none of the sources exists ({'; '.join(left_out)})")
-    return DataSplits(train, val, skipped, "; ".join(described), sizes, val_strips, used, paths, left_out)
+    return DataSplits(train, val, skipped, "; ".join(described), sizes, val_strips, used, left_out)
 
 
 def _ps2_source(source: DataSource, config: TrainConfig, with_validation: bool

@@ -157,8 +157,8 @@ class Trainer:
             self.data_description = str(data_root)
         elif config.data:
             self.splits = load_sources(config.data, config, with_validation=self.context.is_main)
-            self.data_description = ", ".join(f"{path} ({s.format}, weight {s.weight:g})"
-                                              for s, path in zip(self.splits.sources, self.splits.source_paths))
+            self.data_description = ", ".join(f"{s.path} ({s.format}, weight {s.weight:g})"
+                                              for s in self.splits.sources)
         else:
             raise ValueError("no training data: give a dataset folder or list sources under 'data' in the config")
         for line in self.splits.left_out:

@@ -79,7 +79,7 @@ def test_a_budget_that_outlasts_the_epochs_finishes_the_run(make_config, synthet
 
 
 def test_budget_min_really_trains_and_a_resume_takes_a_budget_of_its_own(make_config, synthetic_data,
-                                                                         tmp_path) -> None:
+                                                                         tmp_path, capsys) -> None:
     config = make_config(epochs=1000, batch_size=2)
     config_file = tmp_path / "tiny.yaml"
     config_file.write_text(yaml.safe_dump(config.to_dict()))
@@ -99,8 +99,8 @@ def test_budget_min_really_trains_and_a_resume_takes_a_budget_of_its_own(make_co
 
     assert main(["--resume", str(out / "last.pt"), *common, "--budget-min", "0"]) == 0
     assert load_checkpoint(out / "last.pt").training_state["global_step"] == steps + 1
-    with pytest.raises(SystemExit):
-        main(["--config", str(config_file), *common, "--budget-min", "-1"])
+    assert main(["--config", str(config_file), *common, "--budget-min", "-1"]) == 2
+    assert "a time budget must be >= 0 minutes, got -1.0" in capsys.readouterr().err
 
 
 REPO = Path(__file__).resolve().parents[2]

@@ -431,12 +431,13 @@ def test_a_source_reads_its_first_folder_that_exists_and_a_missing_optional_one_
                    dataclasses.replace(config.data[1], path=str(pack), fallback_paths=[str(strips)])]
     logged: list[str] = []
     trainer = Trainer(config, None, tmp_path / "run", progress=False, log=logged.append)
-    assert trainer.splits.source_paths == [str(strips)] and len(trainer.splits.sources) == 1
+    assert [source.path for source in trainer.splits.sources] == [str(strips)]
     assert f"data: left out the optional source {missing} (no such folder)" in logged
     assert trainer.data_description == f"{strips} (psdet, weight 3)"
     assert trainer.sampler.weights.tolist() == [1.0]  # the strips take every draw
     shutil.copytree(strips, pack)  # where the pack exists, it is read first
-    assert Trainer(config, None, tmp_path / "run2", progress=False, log=quiet).splits.source_paths == [str(pack)]
+    again = Trainer(config, None, tmp_path / "run2", progress=False, log=quiet)
+    assert [source.path for source in again.splits.sources] == [str(pack)]
     config.data[0] = dataclasses.replace(config.data[0], optional=False)
     with pytest.raises(FileNotFoundError, match="no folder of the source"):
         Trainer(config, None, tmp_path / "run3", progress=False, log=quiet)
