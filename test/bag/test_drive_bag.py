@@ -14,6 +14,7 @@ from labcl_ros.bag.drive_bag import ODOM_TOPIC, TRUTH_TOPIC, DriveBagConfig, dri
 from labcl_ros.bag.reader import BagError, ImageBag
 from labcl_ros.data.labels import parse_label
 from labcl_ros.data.synth.drive import DriveConfig, make_drive
+from labcl_ros.geometry import quaternion_yaw
 from labcl_ros.tools.synth import main
 
 FRAMES = 12
@@ -39,9 +40,9 @@ def _odometry(path: Path, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarra
         messages = [(t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages(connections)]
     stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for _, m in messages])
     assert [t for t, _ in messages] == stamps.tolist()  # logged at their stamps
-    q = np.array([[m.pose.pose.orientation.z, m.pose.pose.orientation.w] for _, m in messages])
-    poses = np.array([[m.pose.pose.position.x, m.pose.pose.position.y, 2 * np.arctan2(z, w)]
-                      for (_, m), (z, w) in zip(messages, q)])
+    poses = np.array([[m.pose.pose.position.x, m.pose.pose.position.y, quaternion_yaw(
+        m.pose.pose.orientation.x, m.pose.pose.orientation.y, m.pose.pose.orientation.z, m.pose.pose.orientation.w)]
+        for _, m in messages])
     twists = np.array([[m.twist.twist.linear.x, m.twist.twist.angular.z] for _, m in messages])
     return stamps, poses, twists, [m for _, m in messages]
 

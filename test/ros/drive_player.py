@@ -120,17 +120,8 @@ class DrivePlayer:
         self.diagnostics += [status for status in message.status if status.name.startswith(f"{name}:")]
 
     def diagnostics_when(self, wanted: dict[str, str]) -> dict[str, str]:
-        """The values of the first /diagnostics report of the node that holds all of `wanted`
-        (the node reports once a second, so a report may lag the last answer)."""
-        def find() -> dict[str, str] | None:
-            for status in list(self.diagnostics):
-                values = {kv.key: kv.value for kv in status.values}
-                if wanted.items() <= values.items():
-                    return values
-            return None
-
-        wait_for(lambda: find() is not None, f"a diagnostics report with {wanted}")
-        return find()
+        """The values of the first /diagnostics report of the node that holds all of `wanted`."""
+        return waiting.diagnostics_when(self.diagnostics, wanted)
 
     def send_odometry(self, messages: Sequence[Odometry]) -> None:
         """Publish in order and wait until the node has taken every one in."""

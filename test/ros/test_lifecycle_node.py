@@ -96,9 +96,7 @@ class Manager:
         self.diagnostics += [s for s in message.status if s.name.startswith(self.node.get_fully_qualified_name())]
 
     def set(self, **values) -> list:
-        future = self.parameters.set_parameters([Parameter(k, value=v) for k, v in values.items()])
-        wait_for(future.done, "the set_parameters service")
-        return future.result().results
+        return lifecycle.waiting.set_parameters(self.parameters, **values)
 
     def subscribed(self) -> bool:
         """Whether the node has a subscription to `image` (the graph, as any other node sees it)."""
@@ -128,15 +126,7 @@ class Manager:
 
     def diagnostics_when(self, state: str, **values: str) -> dict[str, str]:
         """The values of the first diagnostics status in `state` with these values."""
-        def find() -> dict[str, str] | None:
-            for status in list(self.diagnostics):
-                found = {kv.key: kv.value for kv in status.values}
-                if found["state"] == state and values.items() <= found.items():
-                    return found
-            return None
-
-        wait_for(lambda: find() is not None, f"diagnostics in state {state} with {values}")
-        return find()
+        return lifecycle.waiting.diagnostics_when(self.diagnostics, {"state": state, **values})
 
     def close(self) -> None:
         self._spinner.stop()
@@ -333,8 +323,7 @@ def test_sigint_in_each_state_exits_0(tiny_checkpoint: Path, ros_node) -> None:
                            parameters={"model_path": str(tiny_checkpoint), **NODE_PARAMETERS}).start()
         for state in ("unconfigured", "inactive", "active", "finalized")
     }
-    walks = {"unconfigured": (), "inactive": ("configure",), "active": ("configure", "activate"),
-             "finalized": ("configure", "shutdown_from_inactive")}
+    walks = {**BEFORE_SHUTDOWN, "finalized": ("configure", "shutdown_from_inactive")}
     node, context = ros_node("labcl_test_sigint_manager")
     answers: list[PointCloud2] = []
     node.create_subscription(PointCloud2, "/sigint_active/junctions", answers.append, QoSProfile(depth=10))

@@ -396,12 +396,6 @@ def test_image_motion_follows_a_turning_and_moving_view(player_factory, recordin
 
 # Parameters -----------------------------------------------------------------------------
 
-def _set(client: AsyncParameterClient, **values) -> list:
-    future = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
-    wait_for(future.done, "the set_parameters service")
-    return future.result().results
-
-
 def test_tracking_parameters_refused_with_a_reason_or_taken_at_run_time(player_factory,
                                                                          recording: Recording) -> None:
     player = player_factory()
@@ -426,17 +420,17 @@ def test_tracking_parameters_refused_with_a_reason_or_taken_at_run_time(player_f
     }
     for name, (value, reason) in refused.items():
         old = player.node.get_parameter(name).value
-        (result,) = _set(client, **{name: value})
+        (result,) = waiting.set_parameters(client, **{name: value})
         assert not result.successful and reason in result.reason, (name, result.reason)
         assert player.node.get_parameter(name).value == old
     assert player.node.settings.tracking == settings
 
     # Off: the frames are answered on the raw topics only (the odometry is not read: none sent).
-    (result,) = _set(client, **{"tracking.enabled": False})
+    (result,) = waiting.set_parameters(client, **{"tracking.enabled": False})
     assert result.successful
     untracked = [player.play(frames[index], tracks=False) for index in (4, 5)]
     # On again: tracks from the next frame, started afresh (new IDs), none for the frames between.
-    (result,) = _set(client, **{"tracking.enabled": True})
+    (result,) = waiting.set_parameters(client, **{"tracking.enabled": True})
     assert result.successful
     stamp = player.play(frames[6], recording.odometry_before(6))
     tracks, _ = check_track_messages(player, stamp)
@@ -445,7 +439,8 @@ def test_tracking_parameters_refused_with_a_reason_or_taken_at_run_time(player_f
         assert not set(untracked) & set(player.received[topic]), topic
 
     # Another motion source takes effect from the next frame.
-    assert all(r.successful for r in _set(client, **{"tracking.motion_source": "none", "tracking.gate_m": 0.3}))
+    results = waiting.set_parameters(client, **{"tracking.motion_source": "none", "tracking.gate_m": 0.3})
+    assert all(r.successful for r in results)
     assert player.node.settings.tracking.gate_m == 0.3
     player.play(frames[7], recording.odometry_before(7))
     player.diagnostics_when({"tracking_motion_source": "none", "motion_none": "1"})

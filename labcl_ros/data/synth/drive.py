@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from labcl_ros.config import GeometryConfig
 from labcl_ros.data.labels import label_dict
 from labcl_ros.data.synth.layout import (
     EGO_CAR,
@@ -35,9 +36,9 @@ from labcl_ros.data.synth.layout import (
     SEPARATOR_LENGTH,
     SLANT_RANGE_DEG,
     _from_bins,
+    _rotate,
 )
 from labcl_ros.data.synth.render import (
-    CENTRE,
     GROUND_COLORS,
     GROUND_GRAIN,
     NOISE_BANK,
@@ -48,14 +49,18 @@ from labcl_ros.data.synth.render import (
     _car_shadow,
     _draw_car,
     _ego_car,
+    _far_from,
     _grain,
     _hides_a_junction,
     _line,
     _paint_color,
+    _pixels,
     _smear,
     _stretched,
 )
+from labcl_ros.geometry import pixel_yaw_to_vehicle, pixels_to_vehicle, vehicle_to_pixels
 from labcl_ros.structures import SHAPE_L, SHAPE_T, SLOT_PARALLEL, SLOT_PERPENDICULAR, SLOT_SLANTED, Junctions
+from labcl_ros.tracking import se2
 
 METRES_PER_PIXEL = 10.0 / IMAGE_SIZE
 PX_PER_METRE = 1.0 / METRES_PER_PIXEL
@@ -275,11 +280,6 @@ def _left(v: np.ndarray) -> np.ndarray:
     return np.array([-v[1], v[0]])
 
 
-def _rotate(v: np.ndarray, angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
-
-
 def _leg_blocks(rng: np.random.Generator, origin: np.ndarray, along: np.ndarray, span: tuple[float, float],
                 weights: tuple[float, float, float]) -> list[WorldRow]:
     """Candidate blocks of slots on both sides of one straight aisle from `origin` along `along`."""
@@ -449,10 +449,6 @@ def _tone(rng: np.random.Generator, shape: tuple[int, int], kind: str) -> np.nda
     return tone
 
 
-def _to_pixels(points: np.ndarray) -> np.ndarray:
-    return np.round((np.asarray(points) - 0.5) * (1 << SHIFT)).astype(np.int32)
-
-
 def _text(mask: np.ndarray, text: str, centre: np.ndarray, angle: float, height: float) -> None:
     """Painted characters at any angle: cv2 text on a small canvas, warped into its place."""
     font = cv2.FONT_HERSHEY_SIMPLEX
@@ -495,12 +491,12 @@ def _paint_rows(world: World, lines: np.ndarray, marks: np.ndarray, rng: np.rand
             normal = _canvas_direction(_left(row.entrance))
             for i, (p, q) in enumerate(zip(xy[:-1], xy[1:])):
                 centre = (p + q) / 2 + normal * inward
-                if np.min(np.linalg.norm(junctions - centre, axis=1)) > 45.0:
+                if _far_from(junctions, centre, 45.0):
                     _text(marks, f"{prefix}{first + i:03d}", centre, angle, height)
     for origin, along, (s0, s1) in legs:  # lane arrows along the aisle
         for s in np.arange(s0 + rng.uniform(5, 20), s1, rng.uniform(18, 35)):
             centre = world.to_canvas(origin + s * along)
-            if len(junctions) == 0 or np.min(np.linalg.norm(junctions - centre, axis=1)) > 80.0:
+            if _far_from(junctions, centre, 80.0):
                 _arrow(marks, centre, _canvas_direction(along), rng.uniform(80, 120), rng.uniform(10, 18))
 
 
@@ -518,7 +514,7 @@ def _kerbs(world: World, albedo: np.ndarray, rng: np.random.Generator, indoor: b
         a, b = row.xy[0] - row.entrance * 1.0, row.xy[-1] + row.entrance * 1.0
         for mask, (lo, hi) in ((beyond, (near, near + 6.0)), (kerb, (near, near + band))):
             quad = np.array([a + normal * lo, b + normal * lo, b + normal * hi, a + normal * hi])
-            cv2.fillConvexPoly(mask, _to_pixels(world.to_canvas(quad)), 255, cv2.LINE_AA, SHIFT)
+            cv2.fillConvexPoly(mask, _pixels(world.to_canvas(quad)), 255, cv2.LINE_AA, SHIFT)
     x, y, w, h = cv2.boundingRect(beyond)
     if w == 0:
         return
@@ -566,7 +562,7 @@ def _shadows(shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
     for _ in range(int(rng.integers(1, 2 + shape[1] // 3000))):
         centre = rng.uniform([0, 0], [quarter[1], quarter[0]])
         points = centre + rng.uniform(-1, 1, (int(rng.integers(3, 6)), 2)) * rng.uniform(60, 180)
-        cv2.fillConvexPoly(mask, cv2.convexHull(_to_pixels(points)), 255, cv2.LINE_AA, SHIFT)
+        cv2.fillConvexPoly(mask, cv2.convexHull(_pixels(points)), 255, cv2.LINE_AA, SHIFT)
     soft = cv2.resize(cv2.blur(mask, (9, 9)), (shape[1], shape[0])).astype(np.float32) / 255.0
     return 1.0 - np.float32(rng.uniform(0.3, 0.55)) * soft
 
@@ -650,31 +646,26 @@ def make_world(trajectory: Trajectory, end_time: float, rng: np.random.Generator
 
 # -- frames -----------------------------------------------------------------------------------
 
+# The views' geometry: 10 m per 600 px, base_link at the image centre (labcl_ros.geometry).
+VIEW_GEOMETRY = GeometryConfig(metres_per_pixel=METRES_PER_PIXEL)
+
+
 def world_to_view(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """World metres to continuous pixels of the view at `pose` (x, y, yaw): the vehicle frame's
-    x is the image's up, y its left, base_link at the image centre (labcl_ros.geometry)."""
-    delta = np.asarray(points, dtype=np.float64) - pose[:2]
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    forward = c * delta[..., 0] + s * delta[..., 1]
-    left = -s * delta[..., 0] + c * delta[..., 1]
-    return np.stack([CENTRE[0] - left * PX_PER_METRE, CENTRE[1] - forward * PX_PER_METRE], axis=-1)
+    """(N, 2) world metres to continuous pixels of the view at `pose` (x, y, yaw of base_link)."""
+    x, y = se2.apply(se2.inverse(pose), points).T
+    return np.stack(vehicle_to_pixels(x, y, VIEW_GEOMETRY, (IMAGE_SIZE, IMAGE_SIZE)), axis=-1)
 
 
 def view_to_world(pixels: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """Continuous view pixels at `pose` back to world metres."""
-    pixels = np.asarray(pixels, dtype=np.float64)
-    forward = (CENTRE[1] - pixels[..., 1]) * METRES_PER_PIXEL
-    left = (CENTRE[0] - pixels[..., 0]) * METRES_PER_PIXEL
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    return np.stack([pose[0] + c * forward - s * left, pose[1] + s * forward + c * left], axis=-1)
+    """(N, 2) continuous view pixels at `pose` back to world metres."""
+    pixels = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    x, y = pixels_to_vehicle(pixels[:, 0], pixels[:, 1], VIEW_GEOMETRY, (IMAGE_SIZE, IMAGE_SIZE))
+    return se2.apply(pose, np.stack([x, y], axis=1))
 
 
 def _view_directions(vectors: np.ndarray, yaw: float) -> np.ndarray:
     """World directions as pixel-space angles atan2(dv, du) in the view."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    forward = c * vectors[..., 0] + s * vectors[..., 1]
-    left = -s * vectors[..., 0] + c * vectors[..., 1]
-    return np.arctan2(-forward, -left)
+    return pixel_yaw_to_vehicle(np.arctan2(vectors[..., 1], vectors[..., 0]) - yaw)
 
 
 @dataclass(frozen=True)
