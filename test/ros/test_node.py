@@ -57,6 +57,7 @@ _spec = importlib.util.spec_from_file_location("labcl_test_waiting", Path(__file
 waiting = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(waiting)
 wait_for = waiting.wait_for
+set_parameters = waiting.set_parameters
 
 
 def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
@@ -369,12 +370,6 @@ def test_only_the_newest_frame_is_kept_while_the_model_is_busy(harness_factory) 
 
 # Parameters through the parameter services ----------------------------------------------
 
-def _set(client: AsyncParameterClient, **values) -> list:
-    future = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
-    wait_for(future.done, "the set_parameters service")
-    return future.result().results
-
-
 def test_run_time_parameters_applied_and_refused(harness_factory, reference) -> None:
     harness = harness_factory(qos_reliability="reliable", publish_debug_image=False)
     publisher = harness.publisher(Image, "image")
@@ -382,9 +377,9 @@ def test_run_time_parameters_applied_and_refused(harness_factory, reference) -> 
     assert client.wait_for_services(timeout_sec=DEADLINE_S)
 
     # A valid change applies from the next frame: fewer junctions, and a new frame_id.
-    (result,) = _set(client, **{"decode.score_threshold": 0.5})
+    (result,) = set_parameters(client, **{"decode.score_threshold": 0.5})
     assert result.successful
-    (result,) = _set(client, frame_id="odom")
+    (result,) = set_parameters(client, frame_id="odom")
     assert result.successful
     assert harness.node.settings.detector.decode.score_threshold == 0.5
     image = camera.frame_image(0, 600, 600)
@@ -403,17 +398,17 @@ def test_run_time_parameters_applied_and_refused(harness_factory, reference) -> 
     }
     for name, (value, reason) in refused.items():
         before = harness.node.get_parameter(name).value
-        (result,) = _set(client, **{name: value})
+        (result,) = set_parameters(client, **{name: value})
         assert not result.successful and reason in result.reason.lower(), (name, result.reason)
         assert harness.node.get_parameter(name).value == before
     assert harness.node.settings.detector.slots.parallel_min_sq == DetectorConfig().slots.parallel_min_sq
 
     # rclpy's own parameter stays settable.
-    (result,) = _set(client, use_sim_time=False)
+    (result,) = set_parameters(client, use_sim_time=False)
     assert result.successful, result.reason
 
     # Geometry is tunable too, and the debug image can be switched on.
-    assert all(r.successful for r in _set(client, **{"geometry.metres_per_pixel": 0.02,
+    assert all(r.successful for r in set_parameters(client, **{"geometry.metres_per_pixel": 0.02,
                                                      "publish_debug_image": True}))
     message = camera.frame_message(1, 600, 600, "bgr8", 0, None)
     cloud = harness.send(publisher, message)
